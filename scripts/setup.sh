@@ -1,0 +1,78 @@
+#!/usr/bin/env bash
+# Installs everything deepga needs, idempotently; a second run takes seconds.
+#   - Debian cmake (to build the ALE C++ library)
+#   - a Python venv with scikit-build-core (to fetch the ale-py sdist quickly)
+#   - PyPI torch==2.13.0 (--no-deps) for libtorch, used by tch 0.26
+#   - the ale-py==0.12.1 sdist: ALE C++ sources and ROMs
+# Heavy downloads live in a cache shared by all clones ($DEEPGA_CACHE, default
+# ~/.cache/deepga); the repository gets symlinks in .deps/ and verified ROMs in ale_roms/.
+set -euo pipefail
+
+here=$(cd "$(dirname "$0")/.." && pwd)
+cache=${DEEPGA_CACHE:-$HOME/.cache/deepga}
+torch_ver=2.13.0
+ale_ver=0.12.1
+mkdir -p "$cache" "$here/.deps"
+
+log() { printf 'setup: %s\n' "$*" >&2; }
+die() { printf 'setup: error: %s\n' "$*" >&2; exit 1; }
+
+# 1. Debian packages
+need_apt=()
+command -v cmake >/dev/null 2>&1 || need_apt+=(cmake)
+[ -f /usr/include/zlib.h ] || need_apt+=(zlib1g-dev)
+command -v g++ >/dev/null 2>&1 || need_apt+=(g++)
+if [ ${#need_apt[@]} -gt 0 ]; then
+  log "installing Debian packages: ${need_apt[*]}"
+  command -v apt-get >/dev/null 2>&1 || die "apt-get not found: install ${need_apt[*]} by hand"
+  sudo_cmd=""
+  [ "$(id -u)" -eq 0 ] || sudo_cmd="sudo"
+  $sudo_cmd apt-get update -qq || die "apt-get update failed: check the network to Debian's mirrors"
+  DEBIAN_FRONTEND=noninteractive $sudo_cmd apt-get install -y -qq "${need_apt[@]}" >/dev/null \
+    || die "apt-get install ${need_apt[*]} failed"
+fi
+
+# 2. Python venv
+venv="$cache/venv"
+py=${PYTHON:-python3}
+if [ ! -x "$venv/bin/python" ]; then
+  log "creating venv $venv"
+  "$py" -m venv "$venv" || die "python3 -m venv failed: install python3-venv"
+fi
+vpip() { "$venv/bin/python" -m pip --disable-pip-version-check -q "$@"; }
+
+# 3. libtorch from the torch wheel
+torch_dir="$cache/torch-$torch_ver"
+if [ ! -f "$torch_dir/.done" ]; then
+  log "installing torch==$torch_ver (libtorch, about 1.2 GB)"
+  rm -rf "$torch_dir"
+  vpip install --no-deps --target "$torch_dir" "torch==$torch_ver" \
+    "nvidia-cuda-runtime==13.0.96" "nvidia-cuda-cupti==13.0.85" \
+    || die "pip install torch==$torch_ver failed: check access to PyPI"
+  # CPU only: drop the CUDA libraries before the first build (torch-sys then links CPU only).
+  rm -f "$torch_dir"/torch/lib/libtorch_cuda*.so "$torch_dir"/torch/lib/libc10_cuda.so \
+        "$torch_dir"/torch/lib/libcaffe2_nvrtc.so "$torch_dir"/torch/lib/libtorch_nvshmem.so
+  touch "$torch_dir/.done"
+fi
+ln -sfn "$torch_dir/torch" "$here/.deps/libtorch"
+
+# 4. ALE sources and ROMs from the ale-py sdist
+ale_dir="$cache/ale-py-$ale_ver"
+if [ ! -f "$ale_dir/.done" ]; then
+  log "fetching the ale-py==$ale_ver sdist (ALE C++ sources and ROMs)"
+  vpip install "scikit-build-core" || die "pip install scikit-build-core failed"
+  dl=$(mktemp -d)
+  vpip download --no-deps --no-binary :all: --no-build-isolation -d "$dl" "ale-py==$ale_ver" \
+    || die "pip download ale-py==$ale_ver failed: check access to PyPI"
+  rm -rf "$ale_dir"
+  mkdir -p "$ale_dir"
+  tar -xzf "$dl"/ale_py-$ale_ver.tar.gz -C "$ale_dir" --strip-components=1 \
+    || die "could not unpack the ale-py sdist"
+  rm -rf "$dl"
+  touch "$ale_dir/.done"
+fi
+ln -sfn "$ale_dir" "$here/.deps/ale-src"
+
+# 5. ROMs into ale_roms/, each checked against md5.json
+"$venv/bin/python" "$here/scripts/install_roms.py" "$ale_dir" "$here/ale_roms"
+log "ready (libtorch $torch_ver, ALE $ale_ver, cache $cache)"

@@ -1,0 +1,120 @@
+//! Elite files: a genome as a seed chain with everything needed to rebuild and check it.
+//!
+//! The parameters are never stored: they are rebuilt from the seed chain, and the stored
+//! FNV hash of their bits proves the rebuild is identical (a corrupted file, a foreign
+//! file or an incompatible version fails with a clear error).
+use crate::config::EnvConfig;
+use crate::eval::{io_shape, make_env, EvalError, Worker};
+use crate::files::{read_text, FileError};
+use crate::genome::{build_params, param_hash, Genome};
+use crate::net::{layout, IoShape, NetConfig, Network};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// The `format` field of every elite file.
+pub const ELITE_FORMAT: &str = "deepga-elite";
+/// Current elite file version.
+pub const ELITE_VERSION: u32 = 1;
+
+/// An elite on disk.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EliteFile {
+    pub format: String,
+    pub version: u32,
+    /// The task (game and protocol settings of training).
+    pub env: EnvConfig,
+    pub net: NetConfig,
+    pub io: IoShape,
+    pub sigma: f32,
+    pub genome: Genome,
+    pub generation: u64,
+    /// Emulator frames the run had spent when this elite was chosen.
+    pub frames: u64,
+    /// Mean of the validation episodes that chose it.
+    pub validation_mean: f64,
+    pub num_params: usize,
+    /// FNV-1a hash of the parameters' bits, hex.
+    pub param_hash: String,
+    pub config_hash: String,
+    pub run_seed: u64,
+}
+
+/// Errors loading an elite.
+#[derive(Debug, thiserror::Error)]
+pub enum EliteError {
+    #[error(transparent)]
+    File(#[from] FileError),
+    #[error("{path} is not a deepga elite file: {msg}")]
+    Malformed { path: String, msg: String },
+    #[error("{path}: the seed chain rebuilds parameters with hash {actual}, the file says {expected}: the file is corrupted or from an incompatible deepga version")]
+    HashMismatch {
+        path: String,
+        actual: String,
+        expected: String,
+    },
+    #[error(transparent)]
+    Eval(#[from] EvalError),
+}
+
+impl EliteFile {
+    /// Reads, checks the format, rebuilds the parameters and checks their hash.
+    pub fn load(path: &Path) -> Result<(Self, Vec<f32>), EliteError> {
+        let name = path.display().to_string();
+        let text = read_text(path)?;
+        let malformed = |msg: String| EliteError::Malformed {
+            path: name.clone(),
+            msg,
+        };
+        let file: EliteFile = serde_json::from_str(&text).map_err(|e| malformed(e.to_string()))?;
+        if file.format != ELITE_FORMAT {
+            return Err(malformed(format!("format is {:?}", file.format)));
+        }
+        if file.version != ELITE_VERSION {
+            return Err(malformed(format!(
+                "version {} (this build reads {ELITE_VERSION})",
+                file.version
+            )));
+        }
+        if file.genome.seeds.is_empty() {
+            return Err(malformed("the seed chain is empty".into()));
+        }
+        let l = layout(&file.net, file.io);
+        if l.total() != file.num_params {
+            return Err(malformed(format!(
+                "{} parameters stored, the architecture has {}",
+                file.num_params,
+                l.total()
+            )));
+        }
+        let mut params = vec![0f32; l.total()];
+        build_params(&l, &file.genome, file.sigma, &mut params);
+        let actual = format!("{:016x}", param_hash(&params));
+        if actual != file.param_hash {
+            return Err(EliteError::HashMismatch {
+                path: name,
+                actual,
+                expected: file.param_hash.clone(),
+            });
+        }
+        Ok((file, params))
+    }
+
+    /// A worker (environment + network) with this elite's parameters loaded.
+    pub fn worker(&self, env: &EnvConfig, params: &[f32]) -> Result<Worker, EliteError> {
+        let env = make_env(env)?;
+        let io = io_shape(env.as_ref());
+        if io != self.io {
+            return Err(EliteError::Malformed {
+                path: "<elite>".into(),
+                msg: format!(
+                    "the environment has shape {io:?}, the elite was trained on {:?}",
+                    self.io
+                ),
+            });
+        }
+        let mut net = Network::new(&self.net, io, 1).map_err(EvalError::from)?;
+        net.params_mut().copy_from_slice(params);
+        Ok(Worker { env, net })
+    }
+}

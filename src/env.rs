@@ -1,0 +1,46 @@
+//! The environment interface shared by every task the GA can train on.
+//!
+//! An environment owns its observation buffers. `reset` and `step` write the newest
+//! observation into the caller's buffer (`obs`, length = `obs_len()`), laid out as
+//! `[channels, height, width]`, values in 0..1, so a network reads it without copying.
+//! All randomness of an episode comes from the `seed` given to `reset`.
+
+/// What one agent step returned.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Step {
+    /// Reward of this step (unclipped).
+    pub reward: f64,
+    /// The episode is over (terminal state or frame cap).
+    pub done: bool,
+}
+
+/// Errors an environment can raise while playing.
+#[derive(Debug, thiserror::Error)]
+pub enum EnvError {
+    #[error("emulator error: {0}")]
+    Emulator(String),
+    #[error("invalid action {action}: the environment has {num_actions} actions")]
+    InvalidAction { action: usize, num_actions: usize },
+}
+
+/// A task with a fixed observation shape and a discrete action set.
+pub trait Environment: Send {
+    /// Number of discrete actions (one network output each).
+    fn num_actions(&self) -> usize;
+    /// Observation shape `[channels, height, width]`.
+    fn obs_shape(&self) -> [usize; 3];
+    /// Observation length in floats.
+    fn obs_len(&self) -> usize {
+        let [c, h, w] = self.obs_shape();
+        c * h * w
+    }
+    /// Limit on frames per episode counted from the end of the reset (0 = no cap).
+    fn set_frame_cap(&mut self, frames: u64);
+    /// Starts an episode whose randomness is all drawn from `seed`.
+    fn reset(&mut self, seed: u64, obs: &mut [f32]) -> Result<(), EnvError>;
+    /// Plays one agent step.
+    fn step(&mut self, action: usize, obs: &mut [f32]) -> Result<Step, EnvError>;
+    /// Emulator frames used since the start of the episode, reset included
+    /// (these count against the GA's frame budget).
+    fn frames(&self) -> u64;
+}

@@ -1,0 +1,207 @@
+//! The deep GA end to end on a real game: determinism and exact resume.
+use deepga::config::{Config, DEFAULT_CONFIG};
+use deepga::run::{train, RunOptions, LOG_CSV};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn tiny(threads: usize) -> Vec<String> {
+    [
+        "ga.population=6",
+        "ga.truncation=3",
+        "ga.elite_candidates=2",
+        "ga.validation_episodes=2",
+        "ga.max_generations=4",
+        "ga.frame_budget=0",
+        "ga.final_eval_episodes=2",
+        "env.train_frame_cap=600",
+        "env.eval_frame_cap=600",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .chain([format!("ga.threads={threads}")])
+    .collect()
+}
+
+fn tempdir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("deepga-ga-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// The log without its timing columns (the last two), which are not reproducible.
+fn log_body(dir: &Path) -> Vec<String> {
+    std::fs::read_to_string(dir.join(LOG_CSV))
+        .unwrap()
+        .lines()
+        .map(|l| l.split(',').take(8).collect::<Vec<_>>().join(","))
+        .collect()
+}
+
+fn elite_seeds(dir: &Path) -> Vec<u64> {
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("elite.json")).unwrap()).unwrap();
+    v["genome"]["seeds"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s.as_u64().unwrap())
+        .collect()
+}
+
+fn eval_scores(dir: &Path) -> (Vec<f64>, Vec<u64>) {
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("eval.json")).unwrap()).unwrap();
+    let f = |k: &str| v[k].as_array().unwrap().clone();
+    (
+        f("scores").iter().map(|x| x.as_f64().unwrap()).collect(),
+        f("frames").iter().map(|x| x.as_u64().unwrap()).collect(),
+    )
+}
+
+#[test]
+fn same_run_on_one_and_two_threads() {
+    let opts = RunOptions {
+        quiet: true,
+        stop_after: None,
+    };
+    let d1 = tempdir("t1");
+    let d2 = tempdir("t2");
+    let c1 = Config::from_str_with(DEFAULT_CONFIG, "d", &tiny(1)).unwrap();
+    let c2 = Config::from_str_with(DEFAULT_CONFIG, "d", &tiny(2)).unwrap();
+    train(c1, Path::new("."), Some(&d1), &opts).unwrap();
+    train(c2, Path::new("."), Some(&d2), &opts).unwrap();
+    let (l1, l2) = (log_body(&d1), log_body(&d2));
+    assert_eq!(l1.len(), 5, "header + 4 generations");
+    assert_eq!(l1, l2);
+    assert_eq!(elite_seeds(&d1), elite_seeds(&d2));
+    assert_eq!(
+        eval_scores(&d1),
+        eval_scores(&d2),
+        "final evaluation identical"
+    );
+    // A different seed gives a different run.
+    let mut o = tiny(2);
+    o.push("seed=99".into());
+    let d3 = tempdir("t3");
+    train(
+        Config::from_str_with(DEFAULT_CONFIG, "d", &o).unwrap(),
+        Path::new("."),
+        Some(&d3),
+        &opts,
+    )
+    .unwrap();
+    assert_ne!(elite_seeds(&d1)[0], elite_seeds(&d3)[0]);
+    // The run folder is never reused.
+    let again = train(
+        Config::from_str_with(DEFAULT_CONFIG, "d", &tiny(1)).unwrap(),
+        Path::new("."),
+        Some(&d1),
+        &opts,
+    );
+    assert!(again.unwrap_err().to_string().contains("already exists"));
+}
+
+fn deepga(args: &[String]) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_deepga"))
+        .args(args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
+fn train_args(dir: &Path) -> Vec<String> {
+    let mut a = vec![
+        "train".to_string(),
+        "--quiet".into(),
+        "--run-dir".into(),
+        dir.display().to_string(),
+    ];
+    for o in tiny(2) {
+        a.push("--set".into());
+        a.push(o);
+    }
+    a
+}
+
+#[test]
+fn killed_with_sigkill_and_resumed_equals_uninterrupted() {
+    let full = tempdir("full");
+    assert!(deepga(&train_args(&full)).wait().unwrap().success());
+
+    // Kill at several points: after the first checkpoint, and mid-generation.
+    let cut = tempdir("cut");
+    let mut child = deepga(&train_args(&cut));
+    let ckpt = cut.join("checkpoint.json");
+    let t0 = std::time::Instant::now();
+    while !ckpt.exists() && t0.elapsed().as_secs() < 120 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    assert!(ckpt.exists(), "a checkpoint was written before the kill");
+    // Resume, kill again shortly after, resume to the end.
+    let mut child = deepga(&["resume".into(), "--quiet".into(), cut.display().to_string()]);
+    std::thread::sleep(std::time::Duration::from_millis(700));
+    let _ = child.kill();
+    child.wait().unwrap();
+    let status = deepga(&["resume".into(), "--quiet".into(), cut.display().to_string()])
+        .wait()
+        .unwrap();
+    assert!(status.success());
+
+    assert_eq!(log_body(&full), log_body(&cut));
+    assert_eq!(elite_seeds(&full), elite_seeds(&cut));
+    assert_eq!(eval_scores(&full), eval_scores(&cut));
+    let c1 = std::fs::read_to_string(full.join("checkpoint.json")).unwrap();
+    let c2 = std::fs::read_to_string(cut.join("checkpoint.json")).unwrap();
+    let strip = |s: &str| {
+        let mut v: serde_json::Value = serde_json::from_str(s).unwrap();
+        v["wall_seconds"] = serde_json::Value::Null;
+        v
+    };
+    assert_eq!(strip(&c1), strip(&c2));
+}
+
+#[test]
+fn resume_of_a_folder_without_checkpoint_is_a_clear_error() {
+    let d = tempdir("nock");
+    std::fs::create_dir_all(&d).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_deepga"))
+        .args(["resume", d.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("checkpoint.json") && err.lines().count() == 1,
+        "{err}"
+    );
+    std::fs::write(d.join("checkpoint.json"), "{ not json").unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_deepga"))
+        .args(["resume", d.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("malformed"));
+}
+
+#[test]
+fn chapter7_configs_hold_the_spec_values() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/chapter7");
+    for g in deepga::games::CHAPTER7_GAMES {
+        for (v, rec) in [("standard", false), ("recurrent", true)] {
+            let c = Config::load(&dir.join(format!("{g}-{v}.toml")), &[]).unwrap();
+            assert_eq!(
+                (c.ga.population, c.ga.truncation, c.ga.sigma),
+                (1000, 20, 0.002)
+            );
+            assert_eq!((c.ga.elite_candidates, c.ga.validation_episodes), (10, 30));
+            assert_eq!(c.ga.frame_budget, 4_000_000_000);
+            assert_eq!(c.net.arch, deepga::net::Arch::Large);
+            assert_eq!(c.net.recurrent, rec);
+            assert_eq!(c.env.name(), g);
+        }
+    }
+}
