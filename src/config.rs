@@ -51,15 +51,38 @@ pub struct Config {
 pub enum EnvConfig {
     /// An Atari game through ALE.
     Atari(AtariConfig),
+    /// The River Crossing Task rendered as pixels (thesis 6.5); a run of 4 worlds is one
+    /// episode and its return is the number of worlds completed.
+    RcPixel(crate::rc::PixelEnvConfig),
 }
 
 impl EnvConfig {
+    /// Frame cap of training and validation episodes.
+    pub fn train_frame_cap(&self) -> u64 {
+        match self {
+            EnvConfig::Atari(a) => a.train_frame_cap,
+            EnvConfig::RcPixel(_) => 0,
+        }
+    }
+
+    /// Frame cap of the final evaluation.
+    pub fn eval_frame_cap(&self) -> u64 {
+        match self {
+            EnvConfig::Atari(a) => a.eval_frame_cap,
+            EnvConfig::RcPixel(_) => 0,
+        }
+    }
+
     /// Short name of the task, for run folders and elite files.
     pub fn name(&self) -> String {
         match self {
             EnvConfig::Atari(a) => crate::games::parse_game(&a.game)
                 .map(|g| g.rom)
                 .unwrap_or_else(|_| a.game.clone()),
+            EnvConfig::RcPixel(p) => match p.colour {
+                crate::rc::pixel::ColourMode::Greyscale => "rc_task-grey".into(),
+                crate::rc::pixel::ColourMode::Rgb => "rc_task-rgb".into(),
+            },
         }
     }
 }
@@ -256,6 +279,9 @@ impl Config {
                         a.noop_max
                     ));
                 }
+            }
+            EnvConfig::RcPixel(p) => {
+                crate::rc::RcPixelEnv::new(*p).map_err(|e| e.to_string())?;
             }
         }
         Ok(())

@@ -104,6 +104,10 @@ pub fn make_env(cfg: &EnvConfig) -> Result<Box<dyn Environment>, EvalError> {
                 .map_err(|e| EvalError::Make(e.to_string()))?;
             Ok(Box::new(env))
         }
+        EnvConfig::RcPixel(p) => {
+            let env = crate::rc::RcPixelEnv::new(*p).map_err(|e| EvalError::Make(e.to_string()))?;
+            Ok(Box::new(env))
+        }
     }
 }
 

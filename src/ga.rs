@@ -241,9 +241,7 @@ impl Ga {
         let cfg = self.state.config.clone();
         let ga = &cfg.ga;
         let g = self.state.generation;
-        let cap = match &cfg.env {
-            crate::config::EnvConfig::Atari(a) => a.train_frame_cap,
-        };
+        let cap = cfg.env.train_frame_cap();
         let (genomes, recipes) = self.population();
         let n = genomes.len();
 

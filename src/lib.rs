@@ -8,14 +8,17 @@
 //! owns run folders, logs and checkpoints; [`score`] scores elites.
 pub mod ale;
 pub mod atari;
+pub mod bench;
 pub mod config;
 pub mod elite;
 pub mod env;
 pub mod eval;
+pub mod export;
 pub mod files;
 pub mod ga;
 pub mod games;
 pub mod genome;
 pub mod net;
+pub mod rc;
 pub mod run;
 pub mod score;

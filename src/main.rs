@@ -70,6 +70,33 @@ enum Cmd {
         #[arg(long)]
         stop_after: Option<u64>,
     },
+    /// Export an elite's weights (safetensors, PyTorch layout) and a JSON architecture file.
+    Export {
+        elite: PathBuf,
+        /// Output path without extension (default: next to the elite).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// The River Crossing Task: modular agents, their GA, the Robustness Test, pictures.
+    Rc {
+        #[command(subcommand)]
+        cmd: deepga::rc::RcCommand,
+    },
+    /// Measure environment steps, forward passes and end-to-end training throughput.
+    Bench {
+        /// Game to measure on.
+        #[arg(long, default_value = "frostbite")]
+        game: String,
+        /// Agent steps for the environment measurement.
+        #[arg(long, default_value_t = 3000)]
+        steps: usize,
+        /// Forward passes per network.
+        #[arg(long, default_value_t = 300)]
+        forwards: usize,
+        /// Individuals per end-to-end measurement.
+        #[arg(long, default_value_t = 8)]
+        individuals: usize,
+    },
     /// Score an elite over independent no-op episodes; writes a JSON report.
     Eval {
         /// Elite file (a run's elite.json, or one in models/).
@@ -195,6 +222,26 @@ fn run() -> Result<ExitCode> {
         } => {
             install_ctrlc();
             resume(&run_dir, &RunOptions { quiet, stop_after })?;
+        }
+        Cmd::Export { elite, out } => {
+            let (file, params) = EliteFile::load(&elite)?;
+            let stem = out.unwrap_or_else(|| elite.with_extension("export"));
+            let (st, js) = deepga::export::export(&file, &params, &stem)?;
+            println!("wrote {} and {}", st.display(), js.display());
+        }
+        Cmd::Rc { cmd } => deepga::rc::run(cmd)?,
+        Cmd::Bench {
+            game,
+            steps,
+            forwards,
+            individuals,
+        } => {
+            deepga::bench::run(&deepga::bench::BenchOptions {
+                game,
+                steps,
+                forwards,
+                individuals,
+            })?;
         }
         Cmd::Eval {
             elite,

@@ -573,6 +573,10 @@ pub fn argmax(v: &[f32]) -> usize {
 /// The fused recurrence `p(0) = o, p(t+1) = max(o + dw3x3(p(t)), 0)` over `planes`
 /// maps of `h x w` (plane `i` uses kernel `i % channels`), zero padding 1.
 /// `a` and `b` hold at least `planes * (h + 2) * (w + 2)` floats; the result goes to `out`.
+///
+/// Each map lives in a zero-bordered `(h + 2) x (w + 2)` buffer, so one iteration is
+/// nine contiguous multiply-adds over the whole interior span (which vectorise), then a
+/// ReLU and re-zeroing of the two border columns the span also touched.
 #[allow(clippy::too_many_arguments)]
 pub fn recurrence(
     o: &[f32],
@@ -589,6 +593,9 @@ pub fn recurrence(
     let pw = w + 2;
     let psize = (h + 2) * pw;
     let plane = h * w;
+    // Interior span: from (row 1, col 1) to (row h, col w) in padded coordinates.
+    let j0 = pw + 1;
+    let n = (h - 1) * pw + w;
     for i in 0..planes {
         let k = &kernel[(i % channels) * 9..(i % channels) * 9 + 9];
         let src = &o[i * plane..(i + 1) * plane];
@@ -596,37 +603,49 @@ pub fn recurrence(
             &mut a[i * psize..(i + 1) * psize],
             &mut b[i * psize..(i + 1) * psize],
         );
-        pa.fill(0.0);
+        // pb holds the padded o; pa holds p(0) = o.
         pb.fill(0.0);
         for y in 0..h {
-            pa[(y + 1) * pw + 1..(y + 1) * pw + 1 + w].copy_from_slice(&src[y * w..(y + 1) * w]);
+            pb[(y + 1) * pw + 1..(y + 1) * pw + 1 + w].copy_from_slice(&src[y * w..(y + 1) * w]);
         }
-        let (mut cur, mut nxt) = (pa, pb);
+        pa.copy_from_slice(pb);
+        let mut cur_is_a = true;
         for _ in 0..iters {
+            let (cur, nxt): (&[f32], &mut [f32]) = if cur_is_a {
+                (&*pa, &mut *pb)
+            } else {
+                (&*pb, &mut *pa)
+            };
+            let dst = &mut nxt[j0..j0 + n];
+            // o is re-derived from the padded source plane row by row (dst starts as o).
             for y in 0..h {
-                let r0 = &cur[y * pw..y * pw + pw];
-                let r1 = &cur[(y + 1) * pw..(y + 1) * pw + pw];
-                let r2 = &cur[(y + 2) * pw..(y + 2) * pw + pw];
-                let orow = &src[y * w..(y + 1) * w];
-                let dst = &mut nxt[(y + 1) * pw + 1..(y + 1) * pw + 1 + w];
-                for x in 0..w {
-                    let acc = k[0] * r0[x]
-                        + k[1] * r0[x + 1]
-                        + k[2] * r0[x + 2]
-                        + k[3] * r1[x]
-                        + k[4] * r1[x + 1]
-                        + k[5] * r1[x + 2]
-                        + k[6] * r2[x]
-                        + k[7] * r2[x + 1]
-                        + k[8] * r2[x + 2];
-                    dst[x] = (orow[x] + acc).max(0.0);
+                let row = &mut dst[y * pw..y * pw + w];
+                row.copy_from_slice(&src[y * w..(y + 1) * w]);
+                if y + 1 < h {
+                    dst[y * pw + w] = 0.0;
+                    dst[y * pw + w + 1] = 0.0;
                 }
             }
-            std::mem::swap(&mut cur, &mut nxt);
+            for (t, &kt) in k.iter().enumerate() {
+                let off = j0 + (t / 3) * pw + (t % 3) - pw - 1;
+                let s = &cur[off..off + n];
+                for (d, &x) in dst.iter_mut().zip(s) {
+                    *d += kt * x;
+                }
+            }
+            for d in dst.iter_mut() {
+                *d = d.max(0.0);
+            }
+            for y in 0..h - 1 {
+                dst[y * pw + w] = 0.0;
+                dst[y * pw + w + 1] = 0.0;
+            }
+            cur_is_a = !cur_is_a;
         }
+        let fin: &[f32] = if cur_is_a { pa } else { pb };
         let dst = &mut out[i * plane..(i + 1) * plane];
         for y in 0..h {
-            dst[y * w..(y + 1) * w].copy_from_slice(&cur[(y + 1) * pw + 1..(y + 1) * pw + 1 + w]);
+            dst[y * w..(y + 1) * w].copy_from_slice(&fin[(y + 1) * pw + 1..(y + 1) * pw + 1 + w]);
         }
     }
 }

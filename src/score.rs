@@ -73,6 +73,7 @@ pub fn protocol_env(env: &EnvConfig, protocol: Protocol) -> (EnvConfig, u64) {
             let cap = a.eval_frame_cap;
             (EnvConfig::Atari(a), cap)
         }
+        EnvConfig::RcPixel(p) => (EnvConfig::RcPixel(*p), 0),
     }
 }
 

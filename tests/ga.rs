@@ -205,3 +205,55 @@ fn chapter7_configs_hold_the_spec_values() {
         }
     }
 }
+
+#[test]
+fn rc_task_deep_ga_configs_load_with_the_thesis_values() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/rc_task");
+    let mut n = 0;
+    for arch in ["large", "small"] {
+        for colour in ["grey", "rgb"] {
+            let c = Config::load(&dir.join(format!("deep_ga_{arch}_{colour}.toml")), &[]).unwrap();
+            assert_eq!(
+                (c.ga.population, c.ga.truncation, c.ga.sigma),
+                (1000, 100, 0.002)
+            );
+            assert!(matches!(c.env, deepga::config::EnvConfig::RcPixel(_)));
+            n += 1;
+        }
+    }
+    assert_eq!(n, 4);
+}
+
+#[test]
+fn the_deep_ga_trains_on_the_pixel_rc_task() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/rc_task/deep_ga_small_rgb.toml");
+    let o: Vec<String> = [
+        "ga.population=6",
+        "ga.truncation=3",
+        "ga.elite_candidates=2",
+        "ga.validation_episodes=2",
+        "ga.training_episodes=1",
+        "ga.max_generations=2",
+        "ga.final_eval_episodes=2",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let c = Config::load(&dir, &o).unwrap();
+    let d = tempdir("rcpixel");
+    train(
+        c,
+        Path::new("."),
+        Some(&d),
+        &RunOptions {
+            quiet: true,
+            stop_after: None,
+        },
+    )
+    .unwrap();
+    assert_eq!(log_body(&d).len(), 3);
+    let (scores, frames) = eval_scores(&d);
+    assert_eq!(scores.len(), 2);
+    assert!(scores.iter().all(|s| (0.0..=4.0).contains(s)));
+    assert!(frames.iter().all(|&f| f > 0 && f <= 400), "{frames:?}");
+}

@@ -1,0 +1,223 @@
+//! `deepga bench`: the measurements the performance targets are judged by, all taken in
+//! one run (the machine is shared and noisy, so read the ratios, not the absolute times).
+use crate::atari::{AtariEnv, AtariSettings};
+use crate::config::{Config, DEFAULT_CONFIG};
+use crate::env::Environment;
+use crate::eval::{Evaluator, Job, LocalEvaluator, Recipe};
+use crate::genome::mutate;
+use crate::net::{Arch, IoShape, NetConfig, Network, RecurrentImpl};
+use anyhow::Result;
+use std::sync::Arc;
+use std::time::Instant;
+
+/// Options of the benchmark.
+#[derive(Debug, Clone)]
+pub struct BenchOptions {
+    pub game: String,
+    /// Agent steps per environment measurement.
+    pub steps: usize,
+    /// Forward passes per network measurement.
+    pub forwards: usize,
+    /// Individuals per end-to-end measurement.
+    pub individuals: usize,
+}
+
+/// One row of the report.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Row {
+    pub component: String,
+    pub micros: f64,
+    pub note: String,
+}
+
+fn time<F: FnMut() -> Result<()>>(n: usize, mut f: F) -> Result<f64> {
+    let t = Instant::now();
+    for _ in 0..n {
+        f()?;
+    }
+    Ok(t.elapsed().as_secs_f64() * 1e6 / n as f64)
+}
+
+fn env_step_us(game: &str, steps: usize) -> Result<f64> {
+    let mut env = AtariEnv::new(
+        game,
+        AtariSettings {
+            frame_cap: 0,
+            ..Default::default()
+        },
+    )?;
+    let mut obs = vec![0f32; env.obs_len()];
+    env.reset(1, &mut obs)?;
+    let n = env.num_actions();
+    let mut t = 0usize;
+    time(steps, || {
+        t += 1;
+        if env.step((t * 5) % n, &mut obs)?.done {
+            env.reset(t as u64, &mut obs)?;
+        }
+        Ok(())
+    })
+}
+
+fn forward_us(cfg: &NetConfig, actions: usize, n: usize) -> Result<f64> {
+    let io = IoShape {
+        channels: 4,
+        height: 84,
+        width: 84,
+        actions,
+    };
+    let mut net = Network::new(cfg, io, 1)?;
+    net.init(3);
+    net.input_mut(0)
+        .iter_mut()
+        .enumerate()
+        .for_each(|(i, x)| *x = (i % 255) as f32 / 255.0);
+    for _ in 0..20 {
+        net.forward(1)?;
+    }
+    time(n, || Ok(net.forward(1)?))
+}
+
+/// End-to-end: one thread plays `individuals` fresh children (mutation included).
+fn end_to_end(game: &str, net: &NetConfig, individuals: usize) -> Result<(f64, f64)> {
+    let mut cfg = Config::from_str_with(DEFAULT_CONFIG, "bench", &[])?;
+    if let crate::config::EnvConfig::Atari(a) = &mut cfg.env {
+        a.game = game.to_string();
+    }
+    cfg.net = net.clone();
+    let mut eval = LocalEvaluator::new(&cfg.env, &cfg.net, 1)?;
+    let mut parent = vec![0f32; eval.layout().total()];
+    crate::genome::init_params(eval.layout(), 1, &mut parent);
+    let cache = vec![Arc::new(parent)];
+    let jobs: Vec<Job> = (0..individuals as u64)
+        .map(|i| Job {
+            recipe: Recipe::Mutate {
+                parent: 0,
+                seed: 100 + i,
+            },
+            episode_seeds: vec![i],
+            frame_cap: 4_000,
+        })
+        .collect();
+    eval.evaluate(&jobs[..1], &cache, 0.002, None)?; // warm-up
+    let t = Instant::now();
+    let res = eval.evaluate(&jobs, &cache, 0.002, None)?;
+    let secs = t.elapsed().as_secs_f64();
+    let frames: u64 = res.iter().flatten().map(|e| e.frames).sum();
+    Ok((frames as f64 / secs, secs / individuals as f64))
+}
+
+/// Runs every measurement and prints one table.
+pub fn run(opts: &BenchOptions) -> Result<Vec<Row>> {
+    tch::set_num_threads(1);
+    let probe = AtariEnv::new(&opts.game, AtariSettings::default())?;
+    let actions = probe.num_actions();
+    drop(probe);
+    let mut rows = Vec::new();
+    let step = env_step_us(&opts.game, opts.steps)?;
+    rows.push(Row {
+        component: format!("{} agent step (4 frames, preprocessed)", opts.game),
+        micros: step,
+        note: String::new(),
+    });
+    let mut cfgs = Vec::new();
+    for arch in [Arch::Large, Arch::Small] {
+        for rec in [false, true] {
+            cfgs.push(NetConfig::new(arch, rec));
+        }
+    }
+    let mut lt = NetConfig::new(Arch::Large, true);
+    lt.recurrent_impl = RecurrentImpl::Libtorch;
+    let mut fwd = Vec::new();
+    for c in cfgs.iter().chain(std::iter::once(&lt)) {
+        let us = forward_us(c, actions, opts.forwards)?;
+        let name = if c.recurrent_impl == RecurrentImpl::Libtorch && c.recurrent {
+            format!("{} forward, batch 1 (libtorch recurrence)", c.tag())
+        } else {
+            format!("{} forward, batch 1", c.tag())
+        };
+        rows.push(Row {
+            component: name,
+            micros: us,
+            note: String::new(),
+        });
+        fwd.push(us);
+    }
+    let large = NetConfig::new(Arch::Large, false);
+    let mut mutation = vec![
+        0f32;
+        crate::net::layout(
+            &large,
+            IoShape {
+                channels: 4,
+                height: 84,
+                width: 84,
+                actions
+            }
+        )
+        .total()
+    ];
+    let mut_us = time(5, || {
+        mutate(7, 0.002, &mut mutation);
+        Ok(())
+    })?;
+    rows.push(Row {
+        component: "large mutation (one child)".into(),
+        micros: mut_us,
+        note: format!("{} params", mutation.len()),
+    });
+    println!("{:<48} {:>12} {:>10}", "component", "time (us)", "per s");
+    for r in &rows {
+        println!(
+            "{:<48} {:>12.1} {:>10.0} {}",
+            r.component,
+            r.micros,
+            1e6 / r.micros,
+            r.note
+        );
+    }
+    println!();
+    println!(
+        "{:<14} {:>12} {:>12} {:>8}  target",
+        "net", "floor f/s", "e2e f/s", "ratio"
+    );
+    let mut e2e = Vec::new();
+    for (i, c) in cfgs.iter().enumerate() {
+        let floor = 4.0 * 1e6 / (step + fwd[i]);
+        let (fps, per_ind) = end_to_end(&opts.game, c, opts.individuals)?;
+        e2e.push(fps);
+        println!(
+            "{:<14} {:>12.0} {:>12.0} {:>8.2}  >= 0.85 x floor: {}  ({:.0} ms per individual)",
+            c.tag(),
+            floor,
+            fps,
+            fps / floor,
+            if fps / floor >= 0.85 {
+                "met"
+            } else {
+                "not met"
+            },
+            per_ind * 1e3
+        );
+        rows.push(Row {
+            component: format!("{} end-to-end frames/s (1 thread)", c.tag()),
+            micros: 1e6 / fps,
+            note: format!("floor {floor:.0} f/s, ratio {:.2}", fps / floor),
+        });
+    }
+    println!();
+    println!(
+        "recurrent overhead, large: end-to-end ratio {:.2} (target >= 0.80: {})",
+        e2e[1] / e2e[0],
+        if e2e[1] / e2e[0] >= 0.8 {
+            "met"
+        } else {
+            "not met"
+        }
+    );
+    println!(
+        "recurrent layer, fused vs libtorch (large forward): {:.2}x faster",
+        fwd[4] / fwd[1]
+    );
+    Ok(rows)
+}

@@ -1,0 +1,141 @@
+//! `deepga export`: an elite's weights as safetensors (PyTorch layout and names:
+//! `conv1.weight` is `[out, in, kh, kw]`, `fc.weight` is `[out, in]`, the recurrent
+//! kernel `recurrent.weight` is `[32, 1, 3, 3]` for `groups = 32`), plus a JSON file
+//! describing the architecture so the forward pass can be rebuilt in Python.
+use crate::elite::EliteFile;
+use crate::files::{write_new, FileError};
+use crate::net::{layout, same_pad, Layout};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use tch::Tensor;
+
+/// Errors of the export.
+#[derive(Debug, thiserror::Error)]
+pub enum ExportError {
+    #[error(transparent)]
+    File(#[from] FileError),
+    #[error("libtorch: {0}")]
+    Torch(#[from] tch::TchError),
+    #[error("{0} already exists: nothing was overwritten (remove it or choose another --out)")]
+    Exists(PathBuf),
+    #[error("{path}: {msg}")]
+    Mismatch { path: String, msg: String },
+}
+
+#[derive(Serialize)]
+struct Described<'a> {
+    format: &'static str,
+    arch: String,
+    recurrent: bool,
+    recurrent_iters: Option<usize>,
+    input: [usize; 3],
+    actions: usize,
+    padding: &'static str,
+    forward: Vec<String>,
+    tensors: Vec<(String, Vec<usize>)>,
+    genome: &'a crate::genome::Genome,
+    param_hash: &'a str,
+}
+
+fn tensors(l: &Layout, params: &[f32]) -> Vec<(String, Tensor)> {
+    l.entries()
+        .iter()
+        .map(|e| {
+            let dims: Vec<i64> = e.shape.iter().map(|&d| d as i64).collect();
+            (
+                e.name.clone(),
+                Tensor::from_slice(&params[e.offset..e.offset + e.len]).reshape(&dims),
+            )
+        })
+        .collect()
+}
+
+/// Writes `<stem>.safetensors` and `<stem>.json`; refuses to overwrite either.
+pub fn export(
+    elite: &EliteFile,
+    params: &[f32],
+    stem: &Path,
+) -> Result<(PathBuf, PathBuf), ExportError> {
+    let st = stem.with_extension("safetensors");
+    let js = stem.with_extension("json");
+    for p in [&st, &js] {
+        if p.exists() {
+            return Err(ExportError::Exists(p.to_path_buf()));
+        }
+    }
+    let l = layout(&elite.net, elite.io);
+    let ts = tensors(&l, params);
+    let tmp = st.with_extension("safetensors.tmp");
+    Tensor::write_safetensors(&ts, &tmp)?;
+    std::fs::rename(&tmp, &st).map_err(|source| FileError::Write {
+        path: st.clone(),
+        source,
+    })?;
+    let (h1, _, _) = same_pad(elite.io.height, 8, 4);
+    let mut forward = vec![
+        "x: [batch, C, H, W] float in 0..1".to_string(),
+        "TF SAME padding: pad (total // 2) before and the rest after, per spatial dim".into(),
+        "h = relu(conv2d(pad(x), conv1, stride 4))".into(),
+    ];
+    if elite.net.recurrent {
+        let k = elite.net.recurrent_iters.unwrap_or(h1);
+        forward.push(format!("o = h; p = o; repeat {k} times: p = relu(o + conv2d(p, recurrent.weight, padding 1, groups = channels)); h = p"));
+    }
+    forward.push("h = relu(conv2d(pad(h), conv2, stride 2))".into());
+    if elite.net.arch == crate::net::Arch::Large {
+        forward.push("h = relu(conv2d(pad(h), conv3, stride 1))".into());
+    }
+    forward.push("h = relu(linear(flatten(h), fc)); y = linear(h, out); action = argmax(y) (lowest index on ties)".into());
+    let desc = Described {
+        format: "deepga-export-v1",
+        arch: elite.net.tag(),
+        recurrent: elite.net.recurrent,
+        recurrent_iters: elite
+            .net
+            .recurrent
+            .then(|| elite.net.recurrent_iters.unwrap_or(h1)),
+        input: [elite.io.channels, elite.io.height, elite.io.width],
+        actions: elite.io.actions,
+        padding: "tf-same",
+        forward,
+        tensors: l
+            .entries()
+            .iter()
+            .map(|e| (e.name.clone(), e.shape.clone()))
+            .collect(),
+        genome: &elite.genome,
+        param_hash: &elite.param_hash,
+    };
+    write_new(
+        &js,
+        serde_json::to_string_pretty(&desc)
+            .unwrap_or_default()
+            .as_bytes(),
+    )?;
+    Ok((st, js))
+}
+
+/// Reads exported weights back into a flat parameter vector in layout order.
+pub fn import(path: &Path, l: &Layout) -> Result<Vec<f32>, ExportError> {
+    let ts = Tensor::read_safetensors(path)?;
+    let mut out = vec![0f32; l.total()];
+    for e in l.entries() {
+        let t = ts
+            .iter()
+            .find(|(n, _)| n == &e.name)
+            .ok_or_else(|| ExportError::Mismatch {
+                path: path.display().to_string(),
+                msg: format!("no tensor {}", e.name),
+            })?;
+        let shape: Vec<usize> = t.1.size().iter().map(|&d| d as usize).collect();
+        if shape != e.shape {
+            return Err(ExportError::Mismatch {
+                path: path.display().to_string(),
+                msg: format!("{} has shape {shape:?}, expected {:?}", e.name, e.shape),
+            });
+        }
+        t.1.f_contiguous()?
+            .f_copy_data(&mut out[e.offset..e.offset + e.len], e.len)?;
+    }
+    Ok(out)
+}

@@ -1,0 +1,595 @@
+//! The `deepga rc ...` subcommands.
+//!
+//! The main binary mounts [`RcCommand`] as a subcommand and calls [`run`]. Every command
+//! that writes files writes them into a fresh output folder (default
+//! `results/rc/<experiment name>/...`); an existing folder is refused with a one-line
+//! error. Each file is written to a temporary name and renamed.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::rc::agents::{play_world, ModularAgent, WorldResult};
+use crate::rc::config::{AgentFile, ExperimentConfig};
+use crate::rc::experiment::{
+    evolve_agent, history_csv, robustness_of, runs_csv, EvolveResult, RobustnessDistribution,
+    Table51,
+};
+use crate::rc::render::{growth_picture, landscape_picture, save_png};
+use crate::rc::robustness::{robustness_world, RobustnessReport};
+use crate::rc::world::{world_seed, World, MAX_WIDTH, WORLDS_PER_RUN};
+
+/// Kinds of picture.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PictureKind {
+    /// The world with the agent's path beside its activity landscape (Figs 3.1, 5.5).
+    Landscape,
+    /// The landscape after 1, 2, 5, 10, 20, 50 iterations (Fig 3.4).
+    Growth,
+}
+
+/// RC Task commands.
+#[derive(Debug, clap::Subcommand)]
+pub enum RcCommand {
+    /// Evolve one agent with CONFIG, then run the Robustness Test on the best genome.
+    Evolve {
+        /// Experiment config (TOML), e.g. configs/rc_task/static_sm.toml.
+        config: PathBuf,
+        /// GA seed (default: the config's `seed`).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Output folder (default results/rc/<name>/seed_<seed>); must not exist.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Genome file for the modules that are not evolved (overrides agent.pre_evolved).
+        #[arg(long)]
+        pre_evolved: Option<PathBuf>,
+        /// Override ga.max_generations.
+        #[arg(long)]
+        max_generations: Option<u32>,
+    },
+    /// Repeat CONFIG over R seeds (seed, seed+1, ...) and write Table 5.1 and the
+    /// robustness distribution.
+    Experiment {
+        /// Experiment config (TOML).
+        config: PathBuf,
+        /// Number of seeds R.
+        #[arg(long)]
+        seeds: usize,
+        /// First seed (default: the config's `seed`).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Output folder (default results/rc/<name>/experiment_<R>x_from_<seed>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Genome file for the modules that are not evolved (overrides agent.pre_evolved).
+        #[arg(long)]
+        pre_evolved: Option<PathBuf>,
+        /// Override ga.max_generations.
+        #[arg(long)]
+        max_generations: Option<u32>,
+    },
+    /// Run the Robustness Test (10,000 fixed worlds at width 3) on a genome file.
+    Robustness {
+        /// Genome file (JSON) written by `evolve`.
+        genome: PathBuf,
+        /// Worlds to play (a prefix of the fixed list; default 10000).
+        #[arg(long, default_value_t = 10_000)]
+        worlds: usize,
+        /// Step limit (default: the genome file's).
+        #[arg(long)]
+        step_limit: Option<u32>,
+        /// Also write robustness.json into this new folder.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Print a world as text (and, with --genome, how an agent plays it).
+    Show {
+        /// World seed (or run seed with --run).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// River width 0..=3.
+        #[arg(long, default_value_t = 3)]
+        width: u8,
+        /// Show the four worlds of the run with this seed instead.
+        #[arg(long)]
+        run: bool,
+        /// Show Robustness-Test world number N instead.
+        #[arg(long)]
+        robustness: Option<usize>,
+        /// Play this genome file on the world(s) and print the outcome and path.
+        #[arg(long)]
+        genome: Option<PathBuf>,
+    },
+    /// Draw a PNG picture of an agent's landscape on a world.
+    Picture {
+        /// Genome file (JSON).
+        genome: PathBuf,
+        /// Picture kind.
+        #[arg(long, value_enum, default_value = "landscape")]
+        kind: PictureKind,
+        /// World seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// River width 0..=3.
+        #[arg(long, default_value_t = 3)]
+        width: u8,
+        /// Use Robustness-Test world number N instead of --seed/--width.
+        #[arg(long)]
+        robustness: Option<usize>,
+        /// Draw the landscape after the agent has played this many steps.
+        #[arg(long, default_value_t = 0)]
+        at_step: u32,
+        /// Pixels per cell.
+        #[arg(long, default_value_t = 12)]
+        cell_px: u32,
+        /// Iterations of the growth strip.
+        #[arg(long, value_delimiter = ',', default_value = "1,2,5,10,20,50")]
+        iterations: Vec<u32>,
+        /// Output PNG file; must not exist.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+/// Runs one command.
+pub fn run(cmd: RcCommand) -> Result<()> {
+    match cmd {
+        RcCommand::Evolve {
+            config,
+            seed,
+            out,
+            pre_evolved,
+            max_generations,
+        } => cmd_evolve(&config, seed, out, pre_evolved, max_generations),
+        RcCommand::Experiment {
+            config,
+            seeds,
+            seed,
+            out,
+            pre_evolved,
+            max_generations,
+        } => cmd_experiment(&config, seeds, seed, out, pre_evolved, max_generations),
+        RcCommand::Robustness {
+            genome,
+            worlds,
+            step_limit,
+            out,
+        } => cmd_robustness(&genome, worlds, step_limit, out),
+        RcCommand::Show {
+            seed,
+            width,
+            run,
+            robustness,
+            genome,
+        } => cmd_show(seed, width, run, robustness, genome),
+        RcCommand::Picture {
+            genome,
+            kind,
+            seed,
+            width,
+            robustness,
+            at_step,
+            cell_px,
+            iterations,
+            out,
+        } => cmd_picture(
+            &genome,
+            kind,
+            seed,
+            width,
+            robustness,
+            at_step,
+            cell_px,
+            &iterations,
+            &out,
+        ),
+    }
+}
+
+/// Creates a new output folder; refuses an existing one.
+pub fn create_out_dir(dir: &Path) -> Result<()> {
+    if dir.exists() {
+        bail!(
+            "output folder {} already exists: pass --out NEW_FOLDER or remove it",
+            dir.display()
+        );
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = PathBuf::from(tmp);
+    std::fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot rename to {}", path.display()))
+}
+
+fn load_config(
+    path: &Path,
+    pre_evolved: Option<PathBuf>,
+    max_generations: Option<u32>,
+) -> Result<ExperimentConfig> {
+    let mut cfg = ExperimentConfig::load(path)?;
+    if let Some(p) = pre_evolved {
+        cfg.agent.pre_evolved = Some(std::fs::canonicalize(&p).unwrap_or(p));
+    }
+    if let Some(g) = max_generations {
+        cfg.ga.max_generations = g;
+    }
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+fn bar(len: u64, what: &str) -> ProgressBar {
+    let pb = ProgressBar::new(len);
+    let style = ProgressStyle::with_template(&format!(
+        "{what} {{bar:30}} {{pos}}/{{len}} [{{elapsed_precise}}] {{msg}}"
+    ))
+    .unwrap_or_else(|_| ProgressStyle::default_bar());
+    pb.set_style(style);
+    pb
+}
+
+fn write_evolve_files(dir: &Path, cfg: &ExperimentConfig, r: &EvolveResult) -> Result<()> {
+    let mut resolved = cfg.clone();
+    resolved.seed = r.seed;
+    write_atomic(
+        &dir.join("config.toml"),
+        toml::to_string(&resolved)?.as_bytes(),
+    )?;
+    write_atomic(
+        &dir.join("history.csv"),
+        history_csv(&r.ga.history).as_bytes(),
+    )?;
+    let file = AgentFile::new(
+        r.agent.clone(),
+        cfg.world.step_limit,
+        format!(
+            "{} seed {}: best of generation {} (fitness {}), solved = {}",
+            cfg.name, r.seed, r.ga.generations, r.ga.best_fitness, r.ga.solved
+        ),
+    );
+    write_atomic(
+        &dir.join("best_genome.json"),
+        serde_json::to_string_pretty(&file)?.as_bytes(),
+    )?;
+    write_atomic(
+        &dir.join("robustness.json"),
+        serde_json::to_string_pretty(&r.robustness)?.as_bytes(),
+    )?;
+    let mut summary = r.clone();
+    summary.ga.history.clear();
+    write_atomic(
+        &dir.join("result.json"),
+        serde_json::to_string_pretty(&summary)?.as_bytes(),
+    )?;
+    Ok(())
+}
+
+fn print_robustness(r: &RobustnessReport, seconds: f64) {
+    println!(
+        "robustness: {}/{} completed ({:.2} %), mean age {:.2}, deaths trap {} water {} age {} stuck {} ({:.2} s)",
+        r.completed,
+        r.worlds,
+        r.completion * 100.0,
+        r.mean_age,
+        r.deaths.trap,
+        r.deaths.water,
+        r.deaths.age,
+        r.deaths.stuck,
+        seconds
+    );
+}
+
+fn cmd_evolve(
+    config: &Path,
+    seed: Option<u64>,
+    out: Option<PathBuf>,
+    pre_evolved: Option<PathBuf>,
+    max_generations: Option<u32>,
+) -> Result<()> {
+    let cfg = load_config(config, pre_evolved, max_generations)?;
+    let seed = seed.unwrap_or(cfg.seed);
+    let dir =
+        out.unwrap_or_else(|| PathBuf::from(format!("results/rc/{}/seed_{}", cfg.name, seed)));
+    create_out_dir(&dir)?;
+    let template = cfg.template()?;
+    eprintln!(
+        "rc evolve: {} seed {} ({} genes, population {}, cap {}) -> {}",
+        cfg.name,
+        seed,
+        template.genome_len(),
+        cfg.ga.population,
+        cfg.ga.max_generations,
+        dir.display()
+    );
+    let pb = bar(cfg.ga.max_generations as u64, "generations");
+    let rb = bar(cfg.robustness.worlds as u64, "robustness ");
+    let r = evolve_agent(
+        &cfg,
+        &template,
+        seed,
+        |s| {
+            pb.set_position(s.generation as u64);
+            pb.set_message(format!("best {:.1} mean {:.3}", s.best, s.mean));
+        },
+        |n| rb.inc(n),
+    )?;
+    pb.finish_and_clear();
+    rb.finish_and_clear();
+    println!(
+        "{} seed {}: solved = {} after {} generations (best fitness {}, {:.1} s)",
+        cfg.name, seed, r.ga.solved, r.ga.generations, r.ga.best_fitness, r.ga_seconds
+    );
+    print_robustness(&r.robustness, r.robustness_seconds);
+    write_evolve_files(&dir, &cfg, &r)?;
+    println!("wrote {}", dir.display());
+    Ok(())
+}
+
+fn cmd_experiment(
+    config: &Path,
+    seeds: usize,
+    first: Option<u64>,
+    out: Option<PathBuf>,
+    pre_evolved: Option<PathBuf>,
+    max_generations: Option<u32>,
+) -> Result<()> {
+    if seeds == 0 {
+        bail!("--seeds 0 is out of range: expected >= 1");
+    }
+    let cfg = load_config(config, pre_evolved, max_generations)?;
+    let first = first.unwrap_or(cfg.seed);
+    let dir = out.unwrap_or_else(|| {
+        PathBuf::from(format!(
+            "results/rc/{}/experiment_{}x_from_{}",
+            cfg.name, seeds, first
+        ))
+    });
+    create_out_dir(&dir)?;
+    std::fs::create_dir_all(dir.join("genomes"))?;
+    let template = cfg.template()?;
+    write_atomic(&dir.join("config.toml"), toml::to_string(&cfg)?.as_bytes())?;
+    eprintln!(
+        "rc experiment: {} over seeds {}..{} -> {}",
+        cfg.name,
+        first,
+        first + seeds as u64,
+        dir.display()
+    );
+    let pb = bar(seeds as u64, "runs");
+    let mut results = Vec::with_capacity(seeds);
+    for k in 0..seeds {
+        let seed = first + k as u64;
+        let r = evolve_agent(
+            &cfg,
+            &template,
+            seed,
+            |s| {
+                pb.set_message(format!(
+                    "seed {seed} gen {} best {:.1}",
+                    s.generation, s.best
+                ))
+            },
+            |_| {},
+        )?;
+        pb.suspend(|| {
+            println!(
+                "seed {seed}: solved = {} generations {} robustness {:.2} % mean age {:.2}",
+                r.ga.solved,
+                r.ga.generations,
+                r.robustness.completion * 100.0,
+                r.robustness.mean_age
+            )
+        });
+        let file = AgentFile::new(
+            r.agent.clone(),
+            cfg.world.step_limit,
+            format!("{} seed {seed}", cfg.name),
+        );
+        write_atomic(
+            &dir.join("genomes").join(format!("seed_{seed}.json")),
+            serde_json::to_string_pretty(&file)?.as_bytes(),
+        )?;
+        results.push(r);
+        // Rewritten after every seed, so an interrupted experiment keeps its runs.
+        write_atomic(&dir.join("runs.csv"), runs_csv(&results).as_bytes())?;
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    let table = Table51::from_runs(
+        &results
+            .iter()
+            .map(|r| (r.ga.solved, r.ga.generations))
+            .collect::<Vec<_>>(),
+        cfg.ga.max_generations,
+    );
+    let dist = RobustnessDistribution::from_results(&results);
+    write_atomic(&dir.join("table.csv"), table.to_csv(&cfg.name).as_bytes())?;
+    write_atomic(
+        &dir.join("table.md"),
+        table.to_markdown(&cfg.name).as_bytes(),
+    )?;
+    write_atomic(&dir.join("runs.csv"), runs_csv(&results).as_bytes())?;
+    write_atomic(
+        &dir.join("robustness.json"),
+        serde_json::to_string_pretty(&dist)?.as_bytes(),
+    )?;
+    print!("{}", table.to_markdown(&cfg.name));
+    println!(
+        "robustness over runs: completion mean {:.4} (min {:.4}, max {:.4}), mean age mean {:.2}",
+        dist.completion.mean, dist.completion.min, dist.completion.max, dist.mean_age.mean
+    );
+    println!("wrote {}", dir.display());
+    Ok(())
+}
+
+fn cmd_robustness(
+    genome: &Path,
+    worlds: usize,
+    step_limit: Option<u32>,
+    out: Option<PathBuf>,
+) -> Result<()> {
+    if !(1..=crate::rc::robustness::ROBUSTNESS_WORLDS).contains(&worlds) {
+        bail!("--worlds {worlds} is out of range: expected 1..=10000");
+    }
+    let file = AgentFile::load(genome)?;
+    let limit = step_limit.unwrap_or(file.step_limit);
+    if limit == 0 {
+        bail!("--step-limit 0 is out of range: expected >= 1");
+    }
+    if let Some(dir) = &out {
+        create_out_dir(dir)?;
+    }
+    let pb = bar(worlds as u64, "robustness");
+    let done = AtomicU64::new(0);
+    let t0 = std::time::Instant::now();
+    let r = robustness_of(&file.agent, worlds, limit, |n| {
+        let d = done.fetch_add(n, Ordering::Relaxed) + n;
+        pb.set_position(d);
+    })?;
+    pb.finish_and_clear();
+    print_robustness(&r, t0.elapsed().as_secs_f64());
+    if let Some(dir) = out {
+        write_atomic(
+            &dir.join("robustness.json"),
+            serde_json::to_string_pretty(&r)?.as_bytes(),
+        )?;
+        println!("wrote {}", dir.display());
+    }
+    Ok(())
+}
+
+fn check_width(width: u8) -> Result<()> {
+    if width > MAX_WIDTH {
+        bail!("--width {width} is out of range: expected 0..=3");
+    }
+    Ok(())
+}
+
+fn show_play(world: &World, agent: &mut ModularAgent, limit: u32) {
+    let mut w = world.clone();
+    let mut path = Vec::new();
+    let res = play_world(agent, &mut w, limit, Some(&mut path));
+    let mut text: Vec<Vec<char>> = world
+        .render_text(None)
+        .lines()
+        .map(|l| l.chars().collect())
+        .collect();
+    for &(x, y) in &path {
+        text[y][x] = '*';
+    }
+    let (sx, sy) = world.start();
+    text[sy][sx] = '@';
+    for line in text {
+        println!("{}", line.into_iter().collect::<String>());
+    }
+    match res {
+        WorldResult::Completed { age } => println!("completed at age {age}"),
+        WorldResult::Failed { death, age } => println!("failed: {death:?} at age {age}"),
+    }
+}
+
+fn cmd_show(
+    seed: u64,
+    width: u8,
+    run: bool,
+    robustness: Option<usize>,
+    genome: Option<PathBuf>,
+) -> Result<()> {
+    check_width(width)?;
+    let mut agent = match &genome {
+        Some(g) => {
+            let f = AgentFile::load(g)?;
+            Some((ModularAgent::new(&f.agent)?, f.step_limit))
+        }
+        None => None,
+    };
+    let worlds: Vec<(String, World)> = if let Some(i) = robustness {
+        vec![(format!("robustness world {i}"), robustness_world(i))]
+    } else if run {
+        (0..WORLDS_PER_RUN)
+            .map(|k| {
+                let w = World::generate(world_seed(seed, k), k as u8)?;
+                Ok((format!("run {seed}, world {k} (width {k})"), w))
+            })
+            .collect::<Result<_>>()?
+    } else {
+        vec![(
+            format!("world seed {seed}, width {width}"),
+            World::generate(seed, width)?,
+        )]
+    };
+    for (title, w) in &worlds {
+        println!("{title}: start {:?}", w.start());
+        match agent.as_mut() {
+            Some((a, limit)) => show_play(w, a, *limit),
+            None => print!("{}", w.render_text(Some(&w.start_state()))),
+        }
+        println!();
+    }
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn cmd_picture(
+    genome: &Path,
+    kind: PictureKind,
+    seed: u64,
+    width: u8,
+    robustness: Option<usize>,
+    at_step: u32,
+    cell_px: u32,
+    iterations: &[u32],
+    out: &Path,
+) -> Result<()> {
+    check_width(width)?;
+    if !(2..=64).contains(&cell_px) {
+        bail!("--cell-px {cell_px} is out of range: expected 2..=64");
+    }
+    if out.exists() {
+        bail!(
+            "output file {} already exists: pass --out NEW_FILE or remove it",
+            out.display()
+        );
+    }
+    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent)?;
+    }
+    let file = AgentFile::load(genome)?;
+    let mut agent = ModularAgent::new(&file.agent)?;
+    let world0 = match robustness {
+        Some(i) => robustness_world(i),
+        None => World::generate(seed, width)?,
+    };
+    // The whole path, then the state after `at_step` steps.
+    let mut full = world0.clone();
+    let mut path = Vec::new();
+    let res = play_world(&mut agent, &mut full, file.step_limit, Some(&mut path));
+    let mut world = world0.clone();
+    let mut state = world.start_state();
+    crate::rc::agents::RcAgent::reset(&mut agent);
+    for _ in 0..at_step {
+        match crate::rc::agents::RcAgent::act(&mut agent, &world, &state) {
+            crate::rc::agents::AgentAction::Step(mv, act) => {
+                let o = world.step(&mut state, mv, act, file.step_limit);
+                if o != crate::rc::world::StepOutcome::Continue {
+                    break;
+                }
+            }
+            crate::rc::agents::AgentAction::Stuck => break,
+        }
+    }
+    let img = match kind {
+        PictureKind::Landscape => landscape_picture(&mut agent, &world, &state, &path, cell_px),
+        PictureKind::Growth => growth_picture(&agent, &world, &state, iterations, cell_px),
+    };
+    save_png(&img, out)?;
+    println!("outcome of the episode: {res:?}; wrote {}", out.display());
+    Ok(())
+}

@@ -1,0 +1,425 @@
+//! Experiment configuration files (`configs/rc_task/*.toml`) and genome files.
+//!
+//! Two stages, as in ripgrep: [`ExperimentConfig`] is the file as written (serde, every
+//! struct `deny_unknown_fields`, defaults filled in), [`ExperimentConfig::validate`]
+//! checks every value and [`ExperimentConfig::template`] derives the typed
+//! [`AgentTemplate`] (loading the pre-evolved genome file, if any). Every error is one
+//! line naming the key, the value and what was expected.
+//!
+//! Relative `agent.pre_evolved` paths are resolved against the config file's folder.
+//!
+//! A genome file ([`AgentFile`], JSON) holds a complete modular agent plus the step limit
+//! it was evolved with; `evolve` writes one, `robustness` and `picture` read one, and a
+//! config's `agent.pre_evolved` names one.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::rc::agents::{
+    AgentParams, AgentSettings, AgentTemplate, DnKind, Module, MovementKind, SmKind, TemplateError,
+};
+use crate::rc::ga::GaSettings;
+use crate::rc::robustness::ROBUSTNESS_WORLDS;
+use crate::rc::world::DEFAULT_STEP_LIMIT;
+
+/// Configuration errors.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{key} = {value} is out of range: expected {expected}")]
+    OutOfRange {
+        key: &'static str,
+        value: String,
+        expected: &'static str,
+    },
+    #[error("agent.evolve: {0}")]
+    Evolve(String),
+    #[error("cannot read {path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("agent: {0}")]
+    Template(#[from] TemplateError),
+    #[error("{path}: {source}")]
+    Agent {
+        path: PathBuf,
+        source: crate::rc::agents::AgentError,
+    },
+}
+
+/// World rules.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WorldConfig {
+    /// Steps per world before death by age (100; the authors' code used 200).
+    pub step_limit: u32,
+}
+
+impl Default for WorldConfig {
+    fn default() -> Self {
+        WorldConfig {
+            step_limit: DEFAULT_STEP_LIMIT,
+        }
+    }
+}
+
+/// The agent's structure, what is evolved, and its fixed settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AgentConfig {
+    /// `object` or `pixel`.
+    pub dn: DnKind,
+    /// `static` or `cnn`.
+    pub sm: SmKind,
+    /// `static` or `mov`.
+    pub movement: MovementKind,
+    /// Modules the GA evolves: any of `dn`, `sm` (needs `sm = "cnn"`), `mov` (needs
+    /// `movement = "mov"`).
+    pub evolve: Vec<Module>,
+    /// Genome file that supplies the learned modules that are not evolved.
+    #[serde(default)]
+    pub pre_evolved: Option<PathBuf>,
+    /// Iota scale: 1 *(default)* or 15.
+    #[serde(default = "one")]
+    pub iota_scale: f32,
+    /// SM iterations (50).
+    #[serde(default = "fifty")]
+    pub sm_iterations: u32,
+    /// DN output threshold (0.3).
+    #[serde(default = "point_three")]
+    pub dn_threshold: f32,
+}
+
+fn one() -> f32 {
+    1.0
+}
+fn fifty() -> u32 {
+    crate::rc::shunting::DEFAULT_ITERATIONS
+}
+fn point_three() -> f32 {
+    crate::rc::dn::DEFAULT_THRESHOLD
+}
+
+/// Robustness-Test settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RobustnessConfig {
+    /// How many of the fixed worlds to play (10,000; fewer plays a prefix of the list).
+    pub worlds: usize,
+}
+
+impl Default for RobustnessConfig {
+    fn default() -> Self {
+        RobustnessConfig {
+            worlds: ROBUSTNESS_WORLDS,
+        }
+    }
+}
+
+/// One experiment, as written in its TOML file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExperimentConfig {
+    /// Name (letters, digits, `_`, `-`): the default output folder is
+    /// `results/rc/<name>/...`.
+    pub name: String,
+    /// What the experiment is.
+    #[serde(default)]
+    pub description: String,
+    /// GA seed of `evolve` (and of the first run of `experiment`, which uses
+    /// `seed, seed + 1, ...`).
+    #[serde(default)]
+    pub seed: u64,
+    #[serde(default)]
+    pub world: WorldConfig,
+    pub agent: AgentConfig,
+    #[serde(default)]
+    pub ga: GaSettings,
+    #[serde(default)]
+    pub robustness: RobustnessConfig,
+    /// Folder of the config file (not part of the file).
+    #[serde(skip)]
+    pub base_dir: PathBuf,
+}
+
+fn range<T: std::fmt::Display>(
+    key: &'static str,
+    value: T,
+    ok: bool,
+    expected: &'static str,
+) -> Result<(), ConfigError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(ConfigError::OutOfRange {
+            key,
+            value: value.to_string(),
+            expected,
+        })
+    }
+}
+
+impl ExperimentConfig {
+    /// Parses TOML text (no validation).
+    pub fn from_toml(text: &str, path: &Path) -> Result<ExperimentConfig, ConfigError> {
+        let mut cfg: ExperimentConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: path.to_path_buf(),
+            message: e.message().to_string(),
+        })?;
+        cfg.base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        Ok(cfg)
+    }
+
+    /// Reads, parses and validates a config file.
+    pub fn load(path: &Path) -> Result<ExperimentConfig, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let cfg = ExperimentConfig::from_toml(&text, path)?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Checks every value.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let name_ok = !self.name.is_empty()
+            && self
+                .name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+        range(
+            "name",
+            format!("{:?}", self.name),
+            name_ok,
+            "a non-empty name of letters, digits, '_' and '-'",
+        )?;
+        let w = &self.world;
+        range(
+            "world.step_limit",
+            w.step_limit,
+            (1..=100_000).contains(&w.step_limit),
+            "1..=100000",
+        )?;
+        let g = &self.ga;
+        range(
+            "ga.population",
+            g.population,
+            (2..=100_000).contains(&g.population),
+            "2..=100000",
+        )?;
+        range(
+            "ga.elite_fraction",
+            g.elite_fraction,
+            g.elite_fraction > 0.0 && g.elite_fraction < 1.0,
+            "0 < elite_fraction < 1",
+        )?;
+        range(
+            "ga.mutation_probability",
+            g.mutation_probability,
+            (0.0..=1.0).contains(&g.mutation_probability),
+            "0..=1",
+        )?;
+        range(
+            "ga.mutation_std",
+            g.mutation_std,
+            g.mutation_std > 0.0 && g.mutation_std <= 10.0,
+            "0 < mutation_std <= 10",
+        )?;
+        range(
+            "ga.max_generations",
+            g.max_generations,
+            g.max_generations >= 1,
+            ">= 1",
+        )?;
+        range(
+            "ga.target_fitness",
+            g.target_fitness,
+            g.target_fitness > 0.0 && g.target_fitness <= 4.0,
+            "0 < target_fitness <= 4",
+        )?;
+        range("ga.runs", g.runs, (1..=1000).contains(&g.runs), "1..=1000")?;
+        let a = &self.agent;
+        range(
+            "agent.iota_scale",
+            a.iota_scale,
+            a.iota_scale > 0.0 && a.iota_scale <= 15.0,
+            "0 < iota_scale <= 15 (1 default, 15 as in the thesis text)",
+        )?;
+        range(
+            "agent.sm_iterations",
+            a.sm_iterations,
+            (1..=1000).contains(&a.sm_iterations),
+            "1..=1000",
+        )?;
+        range(
+            "agent.dn_threshold",
+            a.dn_threshold,
+            (0.0..1.0).contains(&a.dn_threshold),
+            "0 <= dn_threshold < 1",
+        )?;
+        range(
+            "robustness.worlds",
+            self.robustness.worlds,
+            (1..=ROBUSTNESS_WORLDS).contains(&self.robustness.worlds),
+            "1..=10000",
+        )?;
+        if a.evolve.is_empty() {
+            return Err(ConfigError::Evolve(
+                "empty: name at least one of \"dn\", \"sm\", \"mov\"".into(),
+            ));
+        }
+        for m in &a.evolve {
+            match m {
+                Module::Sm if a.sm != SmKind::Cnn => {
+                    return Err(ConfigError::Evolve(
+                        "\"sm\" is evolvable only with sm = \"cnn\"".into(),
+                    ))
+                }
+                Module::Mov if a.movement != MovementKind::Mov => {
+                    return Err(ConfigError::Evolve(
+                        "\"mov\" is evolvable only with movement = \"mov\"".into(),
+                    ))
+                }
+                _ => {}
+            }
+        }
+        let needs_file = !a.evolve.contains(&Module::Dn)
+            || (a.sm == SmKind::Cnn && !a.evolve.contains(&Module::Sm))
+            || (a.movement == MovementKind::Mov && !a.evolve.contains(&Module::Mov));
+        if needs_file && a.pre_evolved.is_none() {
+            return Err(ConfigError::Evolve(
+                "a learned module is not evolved: set agent.pre_evolved to a genome file".into(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The agent settings.
+    pub fn settings(&self) -> AgentSettings {
+        AgentSettings {
+            iota_scale: self.agent.iota_scale,
+            sm_iterations: self.agent.sm_iterations,
+            dn_threshold: self.agent.dn_threshold,
+        }
+    }
+
+    /// Resolved path of the pre-evolved genome file.
+    pub fn pre_evolved_path(&self) -> Option<PathBuf> {
+        self.agent.pre_evolved.as_ref().map(|p| {
+            if p.is_absolute() {
+                p.clone()
+            } else {
+                self.base_dir.join(p)
+            }
+        })
+    }
+
+    /// The typed agent template (loads the pre-evolved genome, if any).
+    pub fn template(&self) -> Result<AgentTemplate, ConfigError> {
+        let fixed = match self.pre_evolved_path() {
+            Some(p) => Some(AgentFile::load(&p)?.agent),
+            None => None,
+        };
+        let t = AgentTemplate {
+            dn: self.agent.dn,
+            sm: self.agent.sm,
+            movement: self.agent.movement,
+            evolve_dn: self.agent.evolve.contains(&Module::Dn),
+            evolve_sm: self.agent.evolve.contains(&Module::Sm),
+            evolve_mov: self.agent.evolve.contains(&Module::Mov),
+            fixed,
+            settings: self.settings(),
+        };
+        t.check()?;
+        Ok(t)
+    }
+}
+
+/// Format tag of genome files.
+pub const AGENT_FILE_FORMAT: &str = "deepga-rc-agent";
+
+/// A saved modular agent (JSON).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AgentFile {
+    /// Always [`AGENT_FILE_FORMAT`].
+    pub format: String,
+    /// Format version (1).
+    pub version: u32,
+    /// Step limit the agent was evolved with.
+    pub step_limit: u32,
+    pub agent: AgentParams,
+    /// Free text: where the agent comes from.
+    #[serde(default)]
+    pub note: String,
+}
+
+impl AgentFile {
+    /// Wraps an agent.
+    pub fn new(agent: AgentParams, step_limit: u32, note: String) -> AgentFile {
+        AgentFile {
+            format: AGENT_FILE_FORMAT.into(),
+            version: 1,
+            step_limit,
+            agent,
+            note,
+        }
+    }
+
+    /// Reads and checks a genome file.
+    pub fn load(path: &Path) -> Result<AgentFile, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let f: AgentFile = serde_json::from_str(&text).map_err(|e| ConfigError::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        if f.format != AGENT_FILE_FORMAT || f.version != 1 {
+            return Err(ConfigError::Parse {
+                path: path.to_path_buf(),
+                message: format!(
+                    "not a genome file: expected format \"{AGENT_FILE_FORMAT}\" version 1"
+                ),
+            });
+        }
+        f.agent.validate().map_err(|source| ConfigError::Agent {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Ok(f)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MINIMAL: &str = r#"
+name = "t"
+[agent]
+dn = "object"
+sm = "static"
+movement = "static"
+evolve = ["dn"]
+"#;
+
+    #[test]
+    fn defaults_follow_the_spec() {
+        let c = ExperimentConfig::from_toml(MINIMAL, Path::new("x.toml")).unwrap();
+        c.validate().unwrap();
+        assert_eq!(c.world.step_limit, 100);
+        assert_eq!(c.ga.population, 100);
+        assert_eq!(c.ga.runs, 10);
+        assert_eq!(c.ga.mutation_probability, 0.25);
+        assert_eq!(c.agent.iota_scale, 1.0);
+        assert_eq!(c.agent.sm_iterations, 50);
+        assert_eq!(c.robustness.worlds, 10_000);
+        assert_eq!(c.template().unwrap().genome_len(), 44);
+    }
+}

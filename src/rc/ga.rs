@@ -1,0 +1,264 @@
+//! The small GA of chapters 5 and 6 for the modular agents' weights.
+//!
+//! Per generation (numbered from 1; the random initial population is generation 1):
+//! 1. every individual is evaluated (in parallel with rayon) with its own evaluation
+//!    seed `derive_seed(seed, [EVAL, generation, index])`; fitnesses are collected by
+//!    index, so the run does not depend on the thread count or on completion order;
+//!    a NaN fitness counts as the worst possible;
+//! 2. if the best fitness reaches `target_fitness` (4.0) or `generation ==
+//!    max_generations`, stop;
+//! 3. the best `elite_fraction` (10 %) are copied unchanged (ranked by fitness, then by
+//!    lower index), the rest are children of two parents drawn uniformly at random
+//!    (from the whole population *(default)*, or from the elite): single-point
+//!    crossover (point uniform in `1..len`), then with probability
+//!    `mutation_probability` one uniformly chosen gene gets `N(0, mutation_std)` noise;
+//!    genes are clipped to [-1, 1]. Child `i` of generation `g` draws all of this from
+//!    its own RNG seeded `derive_seed(seed, [BREED, g, i])`.
+//!
+//! The initial genes are uniform in [-1, 1] from `derive_seed(seed, [INIT, 0, i])`.
+//! Elites are re-evaluated on new worlds every generation.
+
+use rand::{RngExt, SeedableRng};
+use rand_distr::{Distribution, StandardNormal};
+use rand_xoshiro::Xoshiro256PlusPlus;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::rc::world::derive_seed;
+
+const INIT: u64 = 1;
+const EVAL: u64 = 2;
+const BREED: u64 = 3;
+
+/// Where the parents of the non-elite children come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum ParentSelection {
+    /// Uniform over the whole population *(default, the spec's "drawn at random")*.
+    #[default]
+    Population,
+    /// Uniform over the elite.
+    Elite,
+}
+
+/// GA settings (validated by the experiment config).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GaSettings {
+    /// Population size (100, or 1000).
+    pub population: usize,
+    /// Fraction kept unchanged (0.1).
+    pub elite_fraction: f64,
+    /// Probability that a child gets one Gaussian mutation (0.25; 0.2 in chapter 6).
+    pub mutation_probability: f64,
+    /// Standard deviation of that mutation. Default 0.3: the same order as the DN's
+    /// output threshold, so one mutation can flip a thresholded output, while genes stay
+    /// mostly inside [-1, 1].
+    pub mutation_std: f64,
+    /// Generation cap.
+    pub max_generations: u32,
+    /// Stop when the best fitness reaches this (4.0).
+    pub target_fitness: f64,
+    /// Runs per fitness evaluation (10).
+    pub runs: usize,
+    /// Parent pool.
+    pub parent_selection: ParentSelection,
+}
+
+impl Default for GaSettings {
+    fn default() -> Self {
+        GaSettings {
+            population: 100,
+            elite_fraction: 0.1,
+            mutation_probability: 0.25,
+            mutation_std: 0.3,
+            max_generations: 1000,
+            target_fitness: 4.0,
+            runs: 10,
+            parent_selection: ParentSelection::Population,
+        }
+    }
+}
+
+impl GaSettings {
+    /// Elite count: `round(population * elite_fraction)`, at least 1.
+    pub fn elite_count(&self) -> usize {
+        ((self.population as f64 * self.elite_fraction).round() as usize).clamp(1, self.population)
+    }
+}
+
+/// Statistics of one generation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GenerationStats {
+    pub generation: u32,
+    pub best: f64,
+    pub mean: f64,
+    pub best_index: usize,
+}
+
+/// Result of a GA run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GaOutcome {
+    pub solved: bool,
+    /// Generations evaluated (the generation that solved it, if solved).
+    pub generations: u32,
+    pub best_fitness: f64,
+    pub best_genome: Vec<f32>,
+    pub history: Vec<GenerationStats>,
+}
+
+fn rng_for(seed: u64, purpose: u64, generation: u32, index: usize) -> Xoshiro256PlusPlus {
+    Xoshiro256PlusPlus::seed_from_u64(derive_seed(
+        seed,
+        &[purpose, generation as u64, index as u64],
+    ))
+}
+
+fn key(f: f64) -> f64 {
+    if f.is_nan() {
+        f64::NEG_INFINITY
+    } else {
+        f
+    }
+}
+
+/// Runs the GA over genomes of `genome_len` genes; `fitness(genome, eval_seed)` must be
+/// a pure function. `on_generation` sees every generation's statistics.
+pub fn evolve<F, G>(
+    settings: &GaSettings,
+    genome_len: usize,
+    seed: u64,
+    fitness: F,
+    mut on_generation: G,
+) -> GaOutcome
+where
+    F: Fn(&[f32], u64) -> f64 + Sync,
+    G: FnMut(&GenerationStats),
+{
+    let n = settings.population.max(1);
+    let mut pop: Vec<Vec<f32>> = (0..n)
+        .map(|i| {
+            let mut rng = rng_for(seed, INIT, 0, i);
+            (0..genome_len)
+                .map(|_| rng.random_range(-1.0f32..=1.0))
+                .collect()
+        })
+        .collect();
+    let mut history = Vec::new();
+    let mut generation = 1u32;
+    loop {
+        let fit: Vec<f64> = pop
+            .par_iter()
+            .enumerate()
+            .map(|(i, g)| fitness(g, derive_seed(seed, &[EVAL, generation as u64, i as u64])))
+            .collect();
+        let mut order: Vec<usize> = (0..n).collect();
+        order.sort_by(|&a, &b| key(fit[b]).total_cmp(&key(fit[a])).then(a.cmp(&b)));
+        let best_index = order[0];
+        let stats = GenerationStats {
+            generation,
+            best: fit[best_index],
+            mean: fit.iter().sum::<f64>() / n as f64,
+            best_index,
+        };
+        on_generation(&stats);
+        history.push(stats);
+        let solved = key(fit[best_index]) >= settings.target_fitness;
+        if solved || generation >= settings.max_generations {
+            return GaOutcome {
+                solved,
+                generations: generation,
+                best_fitness: fit[best_index],
+                best_genome: pop[best_index].clone(),
+                history,
+            };
+        }
+        let elites = settings.elite_count();
+        let pool: &[usize] = match settings.parent_selection {
+            ParentSelection::Population => &order,
+            ParentSelection::Elite => &order[..elites],
+        };
+        let next_gen = generation + 1;
+        let mut next: Vec<Vec<f32>> = order[..elites].iter().map(|&i| pop[i].clone()).collect();
+        for i in elites..n {
+            let mut rng = rng_for(seed, BREED, next_gen, i);
+            let a = &pop[pool[rng.random_range(0..pool.len())]];
+            let b = &pop[pool[rng.random_range(0..pool.len())]];
+            let mut child = if genome_len >= 2 {
+                let cut = rng.random_range(1..genome_len);
+                let mut c = a[..cut].to_vec();
+                c.extend_from_slice(&b[cut..]);
+                c
+            } else {
+                a.clone()
+            };
+            if genome_len > 0 && rng.random_bool(settings.mutation_probability.clamp(0.0, 1.0)) {
+                let j = rng.random_range(0..genome_len);
+                let z: f64 = StandardNormal.sample(&mut rng);
+                child[j] += (z * settings.mutation_std) as f32;
+            }
+            for g in child.iter_mut() {
+                *g = g.clamp(-1.0, 1.0);
+            }
+            next.push(child);
+        }
+        pop = next;
+        generation = next_gen;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn climbs_a_simple_landscape_and_stops_at_the_target() {
+        // Fitness = 4 - distance of the genome to 0.5 in every gene (a smooth hill).
+        let s = GaSettings {
+            population: 50,
+            max_generations: 2000,
+            target_fitness: 3.9,
+            mutation_probability: 1.0,
+            mutation_std: 0.1,
+            ..GaSettings::default()
+        };
+        let out = evolve(
+            &s,
+            4,
+            7,
+            |g, _| 4.0 - g.iter().map(|v| (v - 0.5).abs() as f64).sum::<f64>(),
+            |_| {},
+        );
+        assert!(out.solved, "best {}", out.best_fitness);
+        assert!(out.best_fitness >= 3.9);
+        assert_eq!(out.history.len() as u32, out.generations);
+        assert!(out.best_genome.iter().all(|v| (-1.0..=1.0).contains(v)));
+    }
+
+    #[test]
+    fn nan_fitness_is_ranked_last_and_the_cap_stops_the_run() {
+        let s = GaSettings {
+            population: 10,
+            max_generations: 3,
+            ..GaSettings::default()
+        };
+        let out = evolve(
+            &s,
+            3,
+            1,
+            |g, _| if g[0] > 0.0 { f64::NAN } else { 1.0 },
+            |_| {},
+        );
+        assert!(!out.solved);
+        assert_eq!(out.generations, 3);
+        assert_eq!(out.best_fitness, 1.0);
+    }
+
+    #[test]
+    fn elite_count_rounds_and_is_at_least_one() {
+        let mut s = GaSettings::default();
+        assert_eq!(s.elite_count(), 10);
+        s.population = 5;
+        assert_eq!(s.elite_count(), 1);
+    }
+}

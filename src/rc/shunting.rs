@@ -1,0 +1,161 @@
+//! Activity landscapes: the Shunting Model (Static SM) and the ConvNet-SM.
+//!
+//! Both iterate synchronously on the 20 x 20 grid from `x = 0`, with zero padding
+//! (out-of-grid neighbours count 0) and the cap `15`:
+//! - Static SM: `x_i <- min(I_i + 1/8 * sum_{j in Moore(i)} max(x_j, 0), 15)`; a cell with
+//!   a negative iota stays at its iota.
+//! - ConvNet-SM: `p <- min(I + conv3x3(max(p, 0), h), 15)` with an evolved kernel `h`
+//!   (9 weights); nothing is pinned. `h[(dy + 1) * 3 + (dx + 1)]` weights the neighbour at
+//!   `(x + dx, y + dy)` (a cross-correlation, as in convnets), so `h[4]` is the centre.
+//!
+//! [`Landscape`] owns its buffers; [`Landscape::compute`] allocates nothing.
+
+use crate::rc::world::{CELLS, SIZE};
+
+/// Activity cap.
+pub const CAP: f32 = 15.0;
+/// Default iteration count.
+pub const DEFAULT_ITERATIONS: u32 = 50;
+/// ConvNet-SM kernel size (3 x 3).
+pub const KERNEL_WEIGHTS: usize = 9;
+/// The Static SM as a kernel: 1/8 on the 8 neighbours, 0 at the centre.
+pub const STATIC_KERNEL: [f32; 9] = [
+    0.125, 0.125, 0.125, //
+    0.125, 0.0, 0.125, //
+    0.125, 0.125, 0.125,
+];
+
+const P: usize = SIZE + 2;
+
+/// Which landscape model to run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SmModel {
+    /// The Shunting Model (fixed 1/8 weights, negative cells pinned).
+    Static,
+    /// The recurrent convolution with an evolved kernel.
+    Cnn([f32; KERNEL_WEIGHTS]),
+}
+
+impl SmModel {
+    fn kernel_and_pin(&self) -> ([f32; 9], bool) {
+        match self {
+            SmModel::Static => (STATIC_KERNEL, true),
+            SmModel::Cnn(h) => (*h, false),
+        }
+    }
+}
+
+/// An activity landscape with its preallocated buffers.
+#[derive(Debug, Clone)]
+pub struct Landscape {
+    values: [f32; CELLS],
+    padded: [f32; P * P],
+}
+
+impl Default for Landscape {
+    fn default() -> Self {
+        Landscape::new()
+    }
+}
+
+impl Landscape {
+    /// An all-zero landscape.
+    pub fn new() -> Landscape {
+        Landscape {
+            values: [0.0; CELLS],
+            padded: [0.0; P * P],
+        }
+    }
+
+    /// The activities, row-major.
+    pub fn values(&self) -> &[f32; CELLS] {
+        &self.values
+    }
+
+    /// Activity at `(x, y)`.
+    #[inline]
+    pub fn get(&self, x: usize, y: usize) -> f32 {
+        self.values[y * SIZE + x]
+    }
+
+    /// Runs `iterations` synchronous updates of `model` from zero on the iota grid.
+    pub fn compute(&mut self, iota: &[f32; CELLS], model: &SmModel, iterations: u32) {
+        let (h, pin) = model.kernel_and_pin();
+        self.values = [0.0; CELLS];
+        self.padded = [0.0; P * P];
+        for _ in 0..iterations {
+            // padded holds max(x, 0) of the previous iterate, zero border.
+            for y in 0..SIZE {
+                let row = &mut self.padded[(y + 1) * P + 1..(y + 1) * P + 1 + SIZE];
+                for (p, &v) in row.iter_mut().zip(&self.values[y * SIZE..(y + 1) * SIZE]) {
+                    *p = v.max(0.0);
+                }
+            }
+            for y in 0..SIZE {
+                let r0 = &self.padded[y * P..y * P + P];
+                let r1 = &self.padded[(y + 1) * P..(y + 1) * P + P];
+                let r2 = &self.padded[(y + 2) * P..(y + 2) * P + P];
+                for x in 0..SIZE {
+                    let i = y * SIZE + x;
+                    let io = iota[i];
+                    if pin && io < 0.0 {
+                        self.values[i] = io;
+                        continue;
+                    }
+                    let s = h[0] * r0[x]
+                        + h[1] * r0[x + 1]
+                        + h[2] * r0[x + 2]
+                        + h[3] * r1[x]
+                        + h[4] * r1[x + 1]
+                        + h[5] * r1[x + 2]
+                        + h[6] * r2[x]
+                        + h[7] * r2[x + 1]
+                        + h[8] * r2[x + 2];
+                    self.values[i] = (io + s).min(CAP);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_single_source_spreads_one_cell_per_iteration() {
+        let mut iota = [0.0; CELLS];
+        iota[10 * SIZE + 10] = 1.0;
+        let mut l = Landscape::new();
+        l.compute(&iota, &SmModel::Static, 1);
+        assert_eq!(l.get(10, 10), 1.0);
+        assert_eq!(l.get(11, 10), 0.0);
+        l.compute(&iota, &SmModel::Static, 2);
+        assert_eq!(l.get(11, 11), 0.125);
+        assert_eq!(l.get(12, 10), 0.0);
+    }
+
+    #[test]
+    fn negative_cells_are_pinned_in_static_sm_and_never_spread() {
+        let mut iota = [0.0; CELLS];
+        iota[5 * SIZE + 5] = -1.0;
+        iota[5 * SIZE + 7] = 1.0;
+        let mut l = Landscape::new();
+        l.compute(&iota, &SmModel::Static, 50);
+        assert_eq!(l.get(5, 5), -1.0);
+        assert!(l.get(4, 5) > 0.0, "positive activity flows around the trap");
+        let mut neg_only = [0.0; CELLS];
+        neg_only[0] = -1.0;
+        l.compute(&neg_only, &SmModel::Static, 50);
+        assert!(l.values()[1..].iter().all(|&v| v == 0.0));
+    }
+
+    #[test]
+    fn the_cap_binds_at_15() {
+        let iota = [1.0; CELLS];
+        let mut l = Landscape::new();
+        l.compute(&iota, &SmModel::Static, 50);
+        assert!(l.values().iter().all(|&v| v <= CAP));
+        assert_eq!(l.get(10, 10), CAP);
+    }
+}

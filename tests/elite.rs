@@ -1,0 +1,122 @@
+//! Elite files: loading, corruption, export and re-import, evaluation determinism.
+use deepga::config::{EnvConfig, DEFAULT_CONFIG};
+use deepga::elite::{EliteFile, ELITE_FORMAT, ELITE_VERSION};
+use deepga::genome::{build_params, param_hash, Genome};
+use deepga::net::{layout, Arch, IoShape, NetConfig, Network};
+use deepga::score::{evaluate, EvalOptions};
+use std::path::PathBuf;
+
+fn tempdir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("deepga-elite-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn make_elite(recurrent: bool) -> (EliteFile, Vec<f32>) {
+    let cfg = deepga::config::Config::from_str_with(DEFAULT_CONFIG, "d", &[]).unwrap();
+    let net = NetConfig::new(Arch::Small, recurrent);
+    let io = IoShape {
+        channels: 4,
+        height: 84,
+        width: 84,
+        actions: 18,
+    };
+    let genome = Genome {
+        seeds: vec![3, 4, 5],
+    };
+    let l = layout(&net, io);
+    let mut p = vec![0f32; l.total()];
+    build_params(&l, &genome, 0.002, &mut p);
+    let mut env = cfg.env.clone();
+    if let EnvConfig::Atari(a) = &mut env {
+        a.eval_frame_cap = 2_000;
+    }
+    let file = EliteFile {
+        format: ELITE_FORMAT.into(),
+        version: ELITE_VERSION,
+        env,
+        net,
+        io,
+        sigma: 0.002,
+        genome,
+        generation: 2,
+        frames: 0,
+        validation_mean: 0.0,
+        num_params: p.len(),
+        param_hash: format!("{:016x}", param_hash(&p)),
+        config_hash: cfg.hash(),
+        run_seed: 1,
+    };
+    (file, p)
+}
+
+#[test]
+fn elite_files_round_trip_and_corruption_is_caught() {
+    let d = tempdir("rt");
+    let (file, p) = make_elite(true);
+    let path = d.join("e.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&file).unwrap()).unwrap();
+    let (back, q) = EliteFile::load(&path).unwrap();
+    assert_eq!(back, file);
+    assert_eq!(p, q);
+    let mut bad = file.clone();
+    bad.genome.seeds[2] = 6;
+    std::fs::write(&path, serde_json::to_string(&bad).unwrap()).unwrap();
+    let e = EliteFile::load(&path).unwrap_err().to_string();
+    assert!(e.contains("corrupted"), "{e}");
+    std::fs::write(&path, "{\"format\": \"something-else\"}").unwrap();
+    assert!(EliteFile::load(&path)
+        .unwrap_err()
+        .to_string()
+        .contains("not a deepga elite file"));
+}
+
+#[test]
+fn exported_weights_reload_and_give_identical_outputs() {
+    let d = tempdir("export");
+    let (file, p) = make_elite(true);
+    let (st, js) = deepga::export::export(&file, &p, &d.join("e")).unwrap();
+    assert!(js.is_file());
+    let l = layout(&file.net, file.io);
+    let q = deepga::export::import(&st, &l).unwrap();
+    assert_eq!(p, q);
+    let mut a = Network::new(&file.net, file.io, 1).unwrap();
+    let mut b = Network::new(&file.net, file.io, 1).unwrap();
+    a.params_mut().copy_from_slice(&p);
+    b.params_mut().copy_from_slice(&q);
+    a.input_mut(0).fill(0.3);
+    b.input_mut(0).fill(0.3);
+    a.forward(1).unwrap();
+    b.forward(1).unwrap();
+    assert_eq!(a.outputs(0), b.outputs(0));
+    assert!(
+        deepga::export::export(&file, &p, &d.join("e")).is_err(),
+        "never overwrites"
+    );
+}
+
+#[test]
+fn evaluation_is_deterministic_across_threads() {
+    let (file, p) = make_elite(false);
+    let o1 = EvalOptions {
+        episodes: 4,
+        threads: 1,
+        ..Default::default()
+    };
+    let o2 = EvalOptions {
+        episodes: 4,
+        threads: 2,
+        ..Default::default()
+    };
+    let r1 = evaluate(&file, &p, "x", &o1).unwrap();
+    let r2 = evaluate(&file, &p, "x", &o2).unwrap();
+    assert_eq!(r1.scores, r2.scores);
+    assert_eq!(r1.frames, r2.frames);
+    assert_eq!(r1.episode_seeds.len(), 4);
+    assert!(
+        r1.frames.iter().all(|&f| f <= 2_000 + 200),
+        "eval cap applies: {:?}",
+        r1.frames
+    );
+}

@@ -1,0 +1,271 @@
+//! The modular agent: shunting against a naive computation, the DN's thresholds and the
+//! act decision, every module combination.
+
+// The naive computations index grids directly on purpose.
+#![allow(clippy::needless_range_loop)]
+
+use deepga::rc::agents::{
+    play_world, AgentAction, AgentParams, AgentSettings, DnParams, ModularAgent, MovementParams,
+    RcAgent, SmParams,
+};
+use deepga::rc::dn::ObjectDn;
+use deepga::rc::shunting::{Landscape, SmModel};
+use deepga::rc::world::{AgentState, Cell, Move, World, CELLS, SIZE};
+
+/// The Static SM / ConvNet-SM written directly from the spec's formulas, on 2-D vectors.
+fn naive(iota: &[Vec<f32>], kernel: Option<[f32; 9]>, iterations: usize) -> Vec<Vec<f32>> {
+    let n = iota.len();
+    let mut x = vec![vec![0.0f32; n]; n];
+    for _ in 0..iterations {
+        let mut next = x.clone();
+        for r in 0..n {
+            for c in 0..n {
+                if kernel.is_none() && iota[r][c] < 0.0 {
+                    next[r][c] = iota[r][c];
+                    continue;
+                }
+                let mut s = 0.0f32;
+                for dr in -1i32..=1 {
+                    for dc in -1i32..=1 {
+                        let (rr, cc) = (r as i32 + dr, c as i32 + dc);
+                        if rr < 0 || cc < 0 || rr >= n as i32 || cc >= n as i32 {
+                            continue;
+                        }
+                        let v = x[rr as usize][cc as usize].max(0.0);
+                        let w = match kernel {
+                            None if dr == 0 && dc == 0 => 0.0,
+                            None => 1.0 / 8.0,
+                            Some(h) => h[((dr + 1) * 3 + (dc + 1)) as usize],
+                        };
+                        s += w * v;
+                    }
+                }
+                next[r][c] = (iota[r][c] + s).min(15.0);
+            }
+        }
+        x = next;
+    }
+    x
+}
+
+fn grid_iota(seed: u64) -> ([f32; CELLS], Vec<Vec<f32>>) {
+    // A few sources and sinks, deterministic.
+    let mut flat = [0.0f32; CELLS];
+    let mut z = seed;
+    for _ in 0..12 {
+        z = deepga::rc::world::splitmix64(z);
+        let i = (z % CELLS as u64) as usize;
+        flat[i] = if z & 1 == 0 { 1.0 } else { -1.0 };
+    }
+    let grid = (0..SIZE)
+        .map(|y| flat[y * SIZE..(y + 1) * SIZE].to_vec())
+        .collect();
+    (flat, grid)
+}
+
+#[test]
+fn static_sm_matches_the_naive_formula() {
+    for seed in 0..5 {
+        let (flat, grid) = grid_iota(seed);
+        for iters in [1usize, 2, 7, 50] {
+            let want = naive(&grid, None, iters);
+            let mut l = Landscape::new();
+            l.compute(&flat, &SmModel::Static, iters as u32);
+            for y in 0..SIZE {
+                for x in 0..SIZE {
+                    let (a, b) = (l.get(x, y), want[y][x]);
+                    assert!(
+                        (a - b).abs() <= 1e-5 * b.abs().max(1.0),
+                        "{x},{y}: {a} vs {b}"
+                    );
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn convnet_sm_matches_the_naive_formula_with_an_asymmetric_kernel() {
+    let h = [0.3, -0.2, 0.1, 0.5, 0.05, -0.4, 0.2, 0.7, -0.1];
+    let (flat, grid) = grid_iota(11);
+    let want = naive(&grid, Some(h), 50);
+    let mut l = Landscape::new();
+    l.compute(&flat, &SmModel::Cnn(h), 50);
+    for y in 0..SIZE {
+        for x in 0..SIZE {
+            let (a, b) = (l.get(x, y), want[y][x]);
+            assert!(
+                (a - b).abs() <= 1e-4 * b.abs().max(1.0),
+                "{x},{y}: {a} vs {b}"
+            );
+        }
+    }
+}
+
+/// An Object DN whose outputs are chosen per input through one hidden unit per case.
+/// Hidden 0 fires on (grass, not carrying), hidden 1 on carrying, hidden 2 on stone,
+/// hidden 3 on water.
+fn hand_dn() -> Vec<f32> {
+    let mut w = vec![0.0f32; 44];
+    let w1 = |h: usize, i: usize| h * 6 + i;
+    w[w1(0, 0)] = 1.0;
+    w[w1(0, 5)] = -1.0; // grass and not carrying
+    w[w1(1, 5)] = 1.0; // carrying
+    w[w1(2, 2)] = 1.0; // on a stone
+    w[w1(3, 3)] = 1.0; // on water
+    let w2 = |o: usize, h: usize| 24 + o * 4 + h;
+    // Not carrying on grass: stone +1, resource +1, water -1, trap -1.
+    for (o, v) in [(1, 1.0), (2, 1.0), (3, -1.0), (4, -1.0)] {
+        w[w2(o, 0)] = v;
+    }
+    // Carrying: water +1, resource +1, stone -1, trap -1.
+    for (o, v) in [(1, 1.0), (2, -1.0), (3, 1.0), (4, -1.0)] {
+        w[w2(o, 1)] = v;
+    }
+    // act: +1 on a stone, -1 on water.
+    w[w2(0, 2)] = 1.0;
+    w[w2(0, 3)] = -1.0;
+    w
+}
+
+fn params(dn: DnParams, sm: SmParams, movement: MovementParams) -> AgentParams {
+    AgentParams {
+        dn,
+        sm,
+        movement,
+        settings: AgentSettings::default(),
+    }
+}
+
+#[test]
+fn the_dn_is_thresholded_at_plus_minus_0_3() {
+    let dn = ObjectDn::new(&hand_dn()).unwrap();
+    // tanh(tanh(1)) = 0.64 > 0.3 -> 1.
+    assert_eq!(dn.decide(Cell::Grass, false, 0.3), [0, 1, 1, -1, -1]);
+    assert_eq!(dn.decide(Cell::Stone, false, 0.3)[0], 1);
+    assert_eq!(dn.decide(Cell::Water, true, 0.3)[0], -1);
+    // Raise the threshold above 0.64: everything becomes 0.
+    assert_eq!(dn.decide(Cell::Grass, false, 0.7), [0; 5]);
+}
+
+#[test]
+fn the_act_flag_is_decided_at_the_destination_cell() {
+    let p = params(
+        DnParams::Object { weights: hand_dn() },
+        SmParams::Static,
+        MovementParams::Static,
+    );
+    let mut agent = ModularAgent::new(&p).unwrap();
+    let mut w = World::empty();
+    w.set(6, 5, Cell::Stone);
+    let s = AgentState {
+        x: 5,
+        y: 5,
+        carrying: false,
+        age: 0,
+    };
+    // The stone attracts; the agent steps onto it and asks to pick it up.
+    assert_eq!(agent.act(&w, &s), AgentAction::Step(Move::Right, true));
+    // Carrying next to water: it steps in and puts the stone down.
+    let mut w = World::empty();
+    for y in 0..SIZE {
+        w.set(14, y, Cell::Water);
+    }
+    w.set(17, 10, Cell::Resource);
+    let s = AgentState {
+        x: 13,
+        y: 10,
+        carrying: true,
+        age: 0,
+    };
+    agent.reset();
+    let a = agent.act(&w, &s);
+    match a {
+        AgentAction::Step(m, true) => assert_eq!(m.delta().0, 1, "{m:?}"),
+        other => panic!("expected a put-down step, got {other:?}"),
+    }
+}
+
+#[test]
+fn the_hand_made_dn_crosses_a_river() {
+    let p = params(
+        DnParams::Object { weights: hand_dn() },
+        SmParams::Static,
+        MovementParams::Static,
+    );
+    let mut agent = ModularAgent::new(&p).unwrap();
+    let mut completed = 0;
+    for seed in 0..50 {
+        let mut w = World::generate(seed, 1).unwrap();
+        if play_world(&mut agent, &mut w, 100, None).completed() {
+            completed += 1;
+        }
+    }
+    assert!(completed >= 25, "{completed} of 50 width-1 worlds");
+}
+
+#[test]
+fn every_module_combination_plays() {
+    let dns = [
+        DnParams::Object { weights: hand_dn() },
+        DnParams::Pixel {
+            weights: (0..136).map(|i| ((i as f32) * 0.71).sin()).collect(),
+        },
+    ];
+    let sms = [
+        SmParams::Static,
+        SmParams::Cnn {
+            kernel: vec![0.1, 0.12, 0.1, 0.12, 0.0, 0.12, 0.1, 0.12, 0.1],
+        },
+    ];
+    let movs = [
+        MovementParams::Static,
+        MovementParams::Mov {
+            weights: (0..64)
+                .map(|i| if i % 9 == 0 { 1.0 } else { 0.0 })
+                .collect(),
+        },
+    ];
+    let mut labels = Vec::new();
+    for dn in &dns {
+        for sm in &sms {
+            for mv in &movs {
+                let p = params(dn.clone(), sm.clone(), mv.clone());
+                let mut a = ModularAgent::new(&p).unwrap();
+                let mut w = World::generate(3, 2).unwrap();
+                let mut path = Vec::new();
+                let r = play_world(&mut a, &mut w, 100, Some(&mut path));
+                assert!(!path.is_empty(), "{}: {r:?}", p.label());
+                labels.push(p.label());
+            }
+        }
+    }
+    labels.sort();
+    labels.dedup();
+    assert_eq!(labels.len(), 8);
+}
+
+#[test]
+fn the_landscape_cache_gives_the_same_result_as_a_fresh_agent() {
+    let p = params(
+        DnParams::Object { weights: hand_dn() },
+        SmParams::Static,
+        MovementParams::Static,
+    );
+    let mut cached = ModularAgent::new(&p).unwrap();
+    let mut w = World::generate(9, 3).unwrap();
+    let mut s = w.start_state();
+    for _ in 0..60 {
+        let a = cached.act(&w, &s);
+        let mut fresh = ModularAgent::new(&p).unwrap();
+        assert_eq!(a, fresh.act(&w, &s));
+        match a {
+            AgentAction::Step(m, act) => {
+                if w.step(&mut s, m, act, 100) != deepga::rc::world::StepOutcome::Continue {
+                    break;
+                }
+            }
+            AgentAction::Stuck => break,
+        }
+    }
+}
