@@ -22,6 +22,10 @@ need_apt=()
 command -v cmake >/dev/null 2>&1 || need_apt+=(cmake)
 [ -f /usr/include/zlib.h ] || need_apt+=(zlib1g-dev)
 command -v g++ >/dev/null 2>&1 || need_apt+=(g++)
+command -v pkg-config >/dev/null 2>&1 || need_apt+=(pkg-config)
+# Charts (plotters' ttf backend) need fontconfig and freetype headers, and a font.
+pkg-config --exists fontconfig freetype2 2>/dev/null || need_apt+=(libfontconfig1-dev libfreetype-dev)
+[ -d /usr/share/fonts/truetype/dejavu ] || need_apt+=(fonts-dejavu-core)
 if [ ${#need_apt[@]} -gt 0 ]; then
   log "installing Debian packages: ${need_apt[*]}"
   command -v apt-get >/dev/null 2>&1 || die "apt-get not found: install ${need_apt[*]} by hand"

@@ -377,6 +377,13 @@ impl Environment for AtariEnv {
     fn frames(&self) -> u64 {
         self.frames
     }
+
+    fn render_rgb(&self, out: &mut Vec<u8>) -> Option<(usize, usize)> {
+        let (h, w) = self.ale.screen_dims();
+        out.resize(h * w * 3, 0);
+        self.ale.screen_rgb(out).ok()?;
+        Some((h, w))
+    }
 }
 
 impl AtariEnv {

@@ -43,4 +43,10 @@ pub trait Environment: Send {
     /// Emulator frames used since the start of the episode, reset included
     /// (these count against the GA's frame budget).
     fn frames(&self) -> u64;
+    /// The current screen in colour, `height x width x 3` bytes interleaved, for videos;
+    /// `None` if the environment cannot render. Allocates: not for the hot loop.
+    fn render_rgb(&self, out: &mut Vec<u8>) -> Option<(usize, usize)> {
+        let _ = out;
+        None
+    }
 }

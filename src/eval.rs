@@ -56,6 +56,8 @@ pub enum EvalError {
     BadParent(usize, usize),
     #[error("an evaluation worker panicked")]
     Panic,
+    #[error("stopped by the observer")]
+    Stop,
 }
 
 /// Plays jobs; results are in job order.
@@ -140,24 +142,27 @@ impl Worker {
         self.play_with(seed, frame_cap, |_, _| Ok(()))
     }
 
-    /// As `play`, calling `observe(env, action)` after each action is chosen.
+    /// As `play`, calling `observe(env, reward)` once after the reset (reward 0) and
+    /// after each step (the environment is in the state after the step). An observer
+    /// error ends the episode with that error.
     pub fn play_with(
         &mut self,
         seed: u64,
         frame_cap: u64,
-        mut observe: impl FnMut(&dyn Environment, usize) -> Result<(), EvalError>,
+        mut observe: impl FnMut(&dyn Environment, f64) -> Result<(), EvalError>,
     ) -> Result<Episode, EvalError> {
         self.env.set_frame_cap(frame_cap);
         self.env.reset(seed, self.net.input_mut(0))?;
+        observe(self.env.as_ref(), 0.0)?;
         let mut ret = 0.0;
         let mut steps = 0;
         loop {
             self.net.forward(1)?;
             let a = self.net.action(0);
-            observe(self.env.as_ref(), a)?;
             let s = self.env.step(a, self.net.input_mut(0))?;
             ret += s.reward;
             steps += 1;
+            observe(self.env.as_ref(), s.reward)?;
             if s.done {
                 break;
             }

@@ -27,17 +27,75 @@ struct Cli {
 enum Cmd {
     /// List the installed ROMs; the 12 games of thesis chapter 7 are marked with *.
     Games,
-    /// Play one episode with a random policy (or an elite) and print its score.
+    /// Play one episode with a random policy, or with an elite (optionally as a GIF).
     Play {
-        /// Game name (frostbite, ALE/Frostbite-v5, FrostbiteNoFrameskip-v4).
+        /// Game name (frostbite, ALE/Frostbite-v5, FrostbiteNoFrameskip-v4); ignored with --elite.
         #[arg(default_value = "frostbite")]
         game: String,
+        /// Play this elite instead of a random policy.
+        #[arg(long)]
+        elite: Option<PathBuf>,
         /// Episode seed.
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Frame cap.
         #[arg(long, default_value_t = 108_000)]
         frame_cap: u64,
+        /// Write the episode as a GIF (with --elite).
+        #[arg(long)]
+        gif: Option<PathBuf>,
+        /// Keep one GIF frame every N agent steps.
+        #[arg(long, default_value_t = 1)]
+        every: usize,
+        /// At most this many GIF frames.
+        #[arg(long, default_value_t = 2_500)]
+        max_frames: usize,
+    },
+    /// Activation pictures of an elite: the observation, conv1's maps, the recurrent
+    /// layer's maps after iterations 0, 1, 5, 10 and K (thesis Figures 7.3 to 7.5).
+    Viz {
+        elite: PathBuf,
+        /// Episode seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Agent steps to play before taking the pictures.
+        #[arg(long, default_value_t = 100)]
+        step: u64,
+        /// Output folder (default: next to the elite).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Compare two elites (or two eval JSONs): means, difference, Welch and Mann-Whitney p.
+    Compare {
+        /// Standard elite or its eval JSON.
+        a: PathBuf,
+        /// Recurrent elite or its eval JSON.
+        b: PathBuf,
+        /// Episodes when an elite has to be evaluated.
+        #[arg(long, default_value_t = 30)]
+        episodes: usize,
+        #[arg(long, value_enum, default_value_t = Protocol::Thesis)]
+        protocol: Protocol,
+    },
+    /// Thesis Table 7.2 from a tree of run folders (text, CSV and Markdown).
+    Table {
+        results: PathBuf,
+        /// Output folder (default: RESULTS/report).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Add the thesis' published numbers.
+        #[arg(long)]
+        published: bool,
+    },
+    /// Thesis Figure 7.2 per game from a tree of run folders (PNG).
+    Plot {
+        results: PathBuf,
+        /// Output folder (default: RESULTS/report).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Seed of the bootstrap.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
     },
     /// Train with the deep GA. Without CONFIG, the embedded default (a short Frostbite run).
     Train {
@@ -155,35 +213,114 @@ fn run() -> Result<ExitCode> {
             );
         }
         Cmd::Play {
-            game,
+            elite: Some(elite),
             seed,
             frame_cap,
+            gif,
+            every,
+            max_frames,
+            ..
         } => {
-            let settings = deepga::atari::AtariSettings {
-                frame_cap,
-                ..Default::default()
-            };
-            let mut env = deepga::atari::AtariEnv::new(&game, settings)?;
-            let mut obs = vec![0f32; env.obs_len()];
-            env.reset(seed, &mut obs)?;
-            let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(seed ^ 0xA5A5);
-            let (mut ret, mut steps) = (0.0, 0u64);
-            loop {
-                let a = rng.random_range(0..env.num_actions());
-                let s = env.step(a, &mut obs)?;
-                ret += s.reward;
-                steps += 1;
-                if s.done {
-                    break;
+            let (file, params) = EliteFile::load(&elite)?;
+            let (env, _) = deepga::score::protocol_env(&file.env, Protocol::Thesis);
+            let mut worker = file.worker(&env, &params)?;
+            match gif {
+                Some(path) => {
+                    let r = deepga::media::record_gif(
+                        &mut worker,
+                        seed,
+                        frame_cap,
+                        every,
+                        max_frames,
+                        &path,
+                    )?;
+                    println!(
+                        "score {} in {} steps; {} frames -> {}",
+                        r.score,
+                        r.steps,
+                        r.frames,
+                        path.display()
+                    );
+                }
+                None => {
+                    let ep = worker.play(seed, frame_cap)?;
+                    println!(
+                        "score {} in {} steps ({} frames)",
+                        ep.ret, ep.steps, ep.frames
+                    );
                 }
             }
+        }
+        Cmd::Play {
+            game,
+            elite: None,
+            seed,
+            frame_cap,
+            gif,
+            ..
+        } => {
+            if gif.is_some() {
+                anyhow::bail!("--gif needs --elite: a GIF records an elite playing");
+            }
+            play_random(&game, seed, frame_cap)?;
+        }
+        Cmd::Viz {
+            elite,
+            seed,
+            step,
+            out,
+        } => {
+            let (file, params) = EliteFile::load(&elite)?;
+            let (env, _) = deepga::score::protocol_env(&file.env, Protocol::Thesis);
+            let mut worker = file.worker(&env, &params)?;
+            let dir = out.unwrap_or_else(|| elite.with_extension("viz"));
+            for p in deepga::media::activation_pictures(&file, &mut worker, seed, step, &dir)? {
+                println!("wrote {}", p.display());
+            }
+        }
+        Cmd::Compare {
+            a,
+            b,
+            episodes,
+            protocol,
+        } => {
+            let sa = scores_of(&a, episodes, protocol)?;
+            let sb = scores_of(&b, episodes, protocol)?;
+            let c = deepga::report::compare(&sa, &sb);
+            let f = |x: Option<f64>| x.map(|v| format!("{v:.4}")).unwrap_or_else(|| "-".into());
+            let g = |x: Option<f64>| x.map(|v| format!("{v:.3e}")).unwrap_or_else(|| "-".into());
+            println!("A {}: mean {} (n = {})", a.display(), f(c.mean_a), c.n_a);
+            println!("B {}: mean {} (n = {})", b.display(), f(c.mean_b), c.n_b);
+            let pair = c
+                .mean_a
+                .zip(c.mean_b)
+                .map(|(x, y)| deepga::report::stats::percent_difference_vs_pair_mean(x, y));
             println!(
-                "{}: random policy, episode seed {seed}: score {ret} in {steps} steps ({} frames, {} actions, ALE {})",
-                env.game(),
-                env.frames(),
-                env.num_actions(),
-                deepga::ale::linked_version()
+                "difference: {} % of A ({} % of the pair mean, the thesis' convention)",
+                f(c.diff_percent),
+                f(pair)
             );
+            println!(
+                "Welch t-test p = {}; Mann-Whitney U p = {}",
+                g(c.welch_p),
+                g(c.mann_whitney_p)
+            );
+        }
+        Cmd::Table {
+            results,
+            out,
+            published,
+        } => {
+            let out = out.unwrap_or_else(|| results.join("report"));
+            let t = deepga::report::table(&results, &out, published)?;
+            print!("{}", t.text);
+            println!("wrote {} and {}", t.csv_path.display(), t.md_path.display());
+        }
+        Cmd::Plot { results, out, seed } => {
+            let out = out.unwrap_or_else(|| results.join("report"));
+            for p in deepga::report::plot(&results, &out, seed)? {
+                println!("wrote {}", p.display());
+            }
         }
         Cmd::Train {
             config,
@@ -281,6 +418,50 @@ fn run() -> Result<ExitCode> {
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Scores from an eval JSON, or by evaluating an elite file.
+fn scores_of(path: &std::path::Path, episodes: usize, protocol: Protocol) -> Result<Vec<f64>> {
+    if let Ok(e) = deepga::report::runs::load_eval(path) {
+        return Ok(e.scores);
+    }
+    let (file, params) = EliteFile::load(path)?;
+    let opts = EvalOptions {
+        protocol,
+        episodes,
+        show_progress: true,
+        ..Default::default()
+    };
+    Ok(evaluate(&file, &params, &path.display().to_string(), &opts)?.scores)
+}
+
+fn play_random(game: &str, seed: u64, frame_cap: u64) -> Result<()> {
+    let settings = deepga::atari::AtariSettings {
+        frame_cap,
+        ..Default::default()
+    };
+    let mut env = deepga::atari::AtariEnv::new(game, settings)?;
+    let mut obs = vec![0f32; env.obs_len()];
+    env.reset(seed, &mut obs)?;
+    let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(seed ^ 0xA5A5);
+    let (mut ret, mut steps) = (0.0, 0u64);
+    loop {
+        let a = rng.random_range(0..env.num_actions());
+        let s = env.step(a, &mut obs)?;
+        ret += s.reward;
+        steps += 1;
+        if s.done {
+            break;
+        }
+    }
+    println!(
+        "{}: random policy, episode seed {seed}: score {ret} in {steps} steps ({} frames, {} actions, ALE {})",
+        env.game(),
+        env.frames(),
+        env.num_actions(),
+        deepga::ale::linked_version()
+    );
+    Ok(())
 }
 
 fn install_ctrlc() {

@@ -120,3 +120,35 @@ fn evaluation_is_deterministic_across_threads() {
         r1.frames
     );
 }
+
+#[test]
+fn gif_and_activation_pictures_decode_with_the_expected_sizes() {
+    let d = tempdir("media");
+    let (file, p) = make_elite(true);
+    let (env, _) = deepga::score::protocol_env(&file.env, deepga::score::Protocol::Thesis);
+    let mut w = file.worker(&env, &p).unwrap();
+    let gif = d.join("play.gif");
+    let r = deepga::media::record_gif(&mut w, 3, 400, 2, 50, &gif).unwrap();
+    assert!(r.frames > 1 && r.frames <= 50);
+    let dec = gif::DecodeOptions::new();
+    let mut reader = dec.read_info(std::fs::File::open(&gif).unwrap()).unwrap();
+    assert_eq!((reader.width(), reader.height()), (160, 210));
+    let mut n = 0;
+    while reader.read_next_frame().unwrap().is_some() {
+        n += 1;
+    }
+    assert_eq!(n, r.frames);
+    assert!(
+        deepga::media::record_gif(&mut w, 3, 400, 2, 50, &gif).is_err(),
+        "never overwrites"
+    );
+
+    let pics = deepga::media::activation_pictures(&file, &mut w, 1, 20, &d.join("viz")).unwrap();
+    let obs = image::open(&pics[0]).unwrap();
+    assert!(obs.width() >= 4 * 84 * 3 && obs.height() >= 84 * 3);
+    let maps = image::open(&pics[1]).unwrap();
+    // Small net: 16 maps of 11 x 11... conv1 of the small net is 16 x 21 x 21; rows:
+    // conv1 and p(0), p(1), p(5), p(10), p(21).
+    assert!(maps.width() >= 16 * 21 * 3, "{}", maps.width());
+    assert!(maps.height() >= 6 * 21 * 3, "{}", maps.height());
+}

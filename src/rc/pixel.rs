@@ -396,6 +396,25 @@ impl Environment for RcPixelEnv {
     fn frames(&self) -> u64 {
         self.frames
     }
+
+    fn render_rgb(&self, out: &mut Vec<u8>) -> Option<(usize, usize)> {
+        let cfg = PixelEnvConfig {
+            colour: ColourMode::Rgb,
+            ..self.cfg
+        };
+        let r = FrameRenderer::new(&cfg).ok()?;
+        let mut planar = vec![0f32; r.frame_len()];
+        r.render(self.world(), self.agent(), &mut planar);
+        let n = r.frame_px();
+        let plane = n * n;
+        out.resize(plane * 3, 0);
+        for i in 0..plane {
+            for c in 0..3 {
+                out[i * 3 + c] = (planar[c * plane + i] * 255.0).round() as u8;
+            }
+        }
+        Some((n, n))
+    }
 }
 
 /// A policy reading stacked pixel observations (e.g. a deep-GA network).

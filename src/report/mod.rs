@@ -1,0 +1,293 @@
+//! Reporting: thesis Table 7.2, the Figure 7.2 learning curves, and picture helpers.
+//!
+//! - [`runs`] finds the trainer's run folders and reads them into [`RunRecord`]s.
+//! - [`stats`] has the tests and summaries (Welch, Mann–Whitney, bootstrap median CI).
+//! - [`mod@table`] builds Table 7.2 (text, CSV, Markdown); [`table()`] is the entry point.
+//! - [`mod@plot`] draws one learning-curve PNG per game; [`plot()`] is the entry point.
+//! - [`images`] writes GIFs and tile grids and draws a tiny bitmap font (for the main
+//!   crate's videos and activation pictures).
+//!
+//! Output files are never overwritten: each is written to a temporary file in the same
+//! folder and then linked into place only if the target does not exist yet. A run of
+//! [`table()`] or [`plot()`] whose output already exists fails before writing anything,
+//! with [`ReportError::OutputExists`] naming the file and the fix.
+
+pub mod images;
+pub mod plot;
+pub mod runs;
+pub mod stats;
+pub mod table;
+
+use std::fs;
+use std::io;
+use std::path::{Path, PathBuf};
+
+pub use images::{draw_text_5x7, grid_png, write_gif, RgbFrame, Tile};
+pub use runs::{discover_runs, load_eval, load_run, load_runs, EvalScores, RunRecord};
+pub use stats::{
+    bootstrap_median_ci, mann_whitney_u, median, percent_difference, welch_t_test, MannWhitney,
+    StatsError, TTest,
+};
+pub use table::TableRow;
+
+/// Errors of the reporting module. Each displays as one line naming the file involved.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// Reading or writing a file failed.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// The underlying error.
+        source: io::Error,
+    },
+    /// A trainer file is malformed.
+    #[error("{}: {msg}", path.display())]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        msg: String,
+    },
+    /// The results root is not a folder.
+    #[error("{}: not a directory (expected a results folder holding run folders)", .0.display())]
+    NotADirectory(PathBuf),
+    /// No run folders were found.
+    #[error("no run folders (folders with config.toml and log.csv) under {}", .0.display())]
+    NoRuns(PathBuf),
+    /// An output file exists already.
+    #[error("{} already exists: remove it or choose another output folder", .0.display())]
+    OutputExists(PathBuf),
+    /// One table row's evaluations used different protocols.
+    #[error("{game} ({arch}): eval.json files mix protocols {protocols}: evaluate every run with one protocol")]
+    MixedProtocols {
+        /// ROM id.
+        game: String,
+        /// Network size.
+        arch: String,
+        /// The protocols found.
+        protocols: String,
+    },
+    /// Drawing a chart failed.
+    #[error("{}: drawing failed: {msg}", path.display())]
+    Draw {
+        /// The chart file.
+        path: PathBuf,
+        /// The backend's message.
+        msg: String,
+    },
+    /// Encoding an image failed, or its inputs are inconsistent.
+    #[error("{}: {msg}", path.display())]
+    Image {
+        /// The image file.
+        path: PathBuf,
+        /// What is wrong.
+        msg: String,
+    },
+    /// A statistic could not be computed.
+    #[error(transparent)]
+    Stats(#[from] StatsError),
+}
+
+/// The result of [`table()`].
+#[derive(Debug, Clone)]
+pub struct TableReport {
+    /// The rows, in table order.
+    pub rows: Vec<TableRow>,
+    /// The table as aligned text, for printing.
+    pub text: String,
+    /// The CSV file written.
+    pub csv_path: PathBuf,
+    /// The Markdown file written.
+    pub md_path: PathBuf,
+}
+
+/// Name of the CSV table file.
+pub const TABLE_CSV: &str = "table.csv";
+/// Name of the Markdown table file.
+pub const TABLE_MD: &str = "table.md";
+
+/// Builds Table 7.2 from the runs below `root`, writes `table.csv` and `table.md` into
+/// `out_dir` (created if missing) and returns the rows and the text table.
+///
+/// With `published`, the thesis' published columns are added. Fails with
+/// [`ReportError::OutputExists`] if either file exists already (nothing is written then).
+pub fn table(root: &Path, out_dir: &Path, published: bool) -> Result<TableReport, ReportError> {
+    let runs = load_runs(root)?;
+    if runs.is_empty() {
+        return Err(ReportError::NoRuns(root.to_path_buf()));
+    }
+    let rows = table::build_rows(&runs, published)?;
+    let text = table::render_text(&rows, published);
+    let csv_path = out_dir.join(TABLE_CSV);
+    let md_path = out_dir.join(TABLE_MD);
+    refuse_existing(&[&csv_path, &md_path])?;
+    create_dir(out_dir)?;
+    write_new(&csv_path, table::render_csv(&rows, published).as_bytes())?;
+    write_new(
+        &md_path,
+        table::render_markdown(&rows, published).as_bytes(),
+    )?;
+    Ok(TableReport {
+        rows,
+        text,
+        csv_path,
+        md_path,
+    })
+}
+
+/// Draws the learning curves of the runs below `root`, one PNG per game and network
+/// size (see [`plot::chart_file_name`]), into `out_dir` (created if missing). `seed`
+/// seeds the bootstrap. Returns the files written, in table order.
+///
+/// Fails with [`ReportError::OutputExists`] if any chart exists already (nothing is
+/// written then).
+pub fn plot(root: &Path, out_dir: &Path, seed: u64) -> Result<Vec<PathBuf>, ReportError> {
+    let runs = load_runs(root)?;
+    if runs.is_empty() {
+        return Err(ReportError::NoRuns(root.to_path_buf()));
+    }
+    let charts = plot::build_charts(&runs, &plot::CurveOptions::default(), seed)?;
+    let paths: Vec<PathBuf> = charts
+        .iter()
+        .map(|c| out_dir.join(plot::chart_file_name(&c.game, &c.arch)))
+        .collect();
+    let refs: Vec<&Path> = paths.iter().map(PathBuf::as_path).collect();
+    refuse_existing(&refs)?;
+    create_dir(out_dir)?;
+    for (chart, path) in charts.iter().zip(&paths) {
+        plot::draw_chart(chart, path)?;
+    }
+    Ok(paths)
+}
+
+/// A comparison of two samples of episode scores: `a` is the standard network's, `b`
+/// the recurrent network's. Statistics that cannot be computed (empty samples, fewer
+/// than 2 values for Welch, non-finite values) are `None`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Comparison {
+    /// Mean of `a`.
+    pub mean_a: Option<f64>,
+    /// Mean of `b`.
+    pub mean_b: Option<f64>,
+    /// `(mean_b - mean_a) / |mean_a| * 100` ([`percent_difference`]).
+    pub diff_percent: Option<f64>,
+    /// Welch's t-test, two-sided.
+    pub welch_p: Option<f64>,
+    /// Mann–Whitney U test (normal approximation, tie and continuity corrections).
+    pub mann_whitney_p: Option<f64>,
+    /// Size of `a`.
+    pub n_a: usize,
+    /// Size of `b`.
+    pub n_b: usize,
+}
+
+/// Compares the standard scores `a` with the recurrent scores `b`.
+pub fn compare(a: &[f64], b: &[f64]) -> Comparison {
+    let mean_a = stats::mean(a);
+    let mean_b = stats::mean(b);
+    Comparison {
+        mean_a,
+        mean_b,
+        diff_percent: mean_a.zip(mean_b).map(|(x, y)| percent_difference(x, y)),
+        welch_p: welch_t_test(a, b).ok().map(|t| t.p_two_sided),
+        mann_whitney_p: mann_whitney_u(a, b).ok().map(|m| m.p_two_sided),
+        n_a: a.len(),
+        n_b: b.len(),
+    }
+}
+
+fn create_dir(dir: &Path) -> Result<(), ReportError> {
+    fs::create_dir_all(dir).map_err(|source| ReportError::Io {
+        path: dir.to_path_buf(),
+        source,
+    })
+}
+
+fn refuse_existing(paths: &[&Path]) -> Result<(), ReportError> {
+    match paths.iter().find(|p| p.exists()) {
+        Some(p) => Err(ReportError::OutputExists(p.to_path_buf())),
+        None => Ok(()),
+    }
+}
+
+/// Writes `bytes` to a new file at `path`: first to a temporary file beside it, then
+/// hard-linked into place, which fails if `path` exists (so nothing is ever overwritten,
+/// even by a race). Where hard links are unsupported it falls back to a rename after
+/// checking that `path` does not exist.
+pub fn write_new(path: &Path, bytes: &[u8]) -> Result<(), ReportError> {
+    let tmp = temp_path(path);
+    let io = |p: &Path| {
+        let p = p.to_path_buf();
+        move |source| ReportError::Io { path: p, source }
+    };
+    fs::write(&tmp, bytes).map_err(io(&tmp))?;
+    place_new(&tmp, path)
+}
+
+/// The temporary file name used while writing `path`: `.<name>.tmp-<pid>` beside it.
+pub(crate) fn temp_path(path: &Path) -> PathBuf {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    path.with_file_name(format!(".{name}.tmp-{}", std::process::id()))
+}
+
+/// Moves the finished temporary file `tmp` to `path`, refusing to replace a file.
+pub(crate) fn place_new(tmp: &Path, path: &Path) -> Result<(), ReportError> {
+    let result = match fs::hard_link(tmp, path) {
+        Ok(()) => fs::remove_file(tmp).map_err(|source| ReportError::Io {
+            path: tmp.to_path_buf(),
+            source,
+        }),
+        Err(e) if e.kind() == io::ErrorKind::AlreadyExists => {
+            Err(ReportError::OutputExists(path.to_path_buf()))
+        }
+        Err(_) if path.exists() => Err(ReportError::OutputExists(path.to_path_buf())),
+        Err(_) => fs::rename(tmp, path).map_err(|source| ReportError::Io {
+            path: path.to_path_buf(),
+            source,
+        }),
+    };
+    if result.is_err() {
+        let _ = fs::remove_file(tmp);
+    }
+    result
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn compare_fills_what_it_can() {
+        let c = compare(&[1.0, 2.0, 3.0], &[2.0, 3.0, 4.0]);
+        assert_eq!(
+            (c.mean_a, c.mean_b, c.n_a, c.n_b),
+            (Some(2.0), Some(3.0), 3, 3)
+        );
+        assert_eq!(c.diff_percent, Some(50.0));
+        assert!(c.welch_p.is_some_and(|p| p > 0.0 && p < 1.0));
+        assert!(c.mann_whitney_p.is_some());
+        let e = compare(&[], &[1.0]);
+        assert_eq!(
+            (e.mean_a, e.diff_percent, e.welch_p, e.mann_whitney_p),
+            (None, None, None, None)
+        );
+    }
+
+    #[test]
+    fn write_new_never_overwrites() {
+        let dir = std::env::temp_dir().join(format!("deepga-write-new-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("x.txt");
+        write_new(&p, b"one").unwrap();
+        let e = write_new(&p, b"two").unwrap_err();
+        assert!(matches!(e, ReportError::OutputExists(_)), "{e}");
+        assert_eq!(fs::read(&p).unwrap(), b"one");
+        assert!(!temp_path(&p).exists());
+        let _ = fs::remove_dir_all(&dir);
+    }
+}

@@ -1,0 +1,556 @@
+//! Thesis Table 7.2: standard against recurrent elites, per game.
+//!
+//! One row per (game, network size). Rows come in the thesis order ([`THESIS_GAMES`]),
+//! then any other games alphabetically; `large` before `small` within a game. For each
+//! side (standard, recurrent) the row holds the number of runs, how many of them have an
+//! `eval.json`, and the best run (highest `eval.json` mean; ties go to the first run by
+//! path). Between the two best runs' episode scores: the difference in percent of the
+//! standard mean ([`percent_difference`]), Welch's t-test p and the Mann–Whitney p.
+//! A missing side shows `-` in the text and Markdown tables and an empty field in the
+//! CSV. The published columns ([`PUBLISHED`]) are attached to `large` rows only, since
+//! the thesis used the Large network.
+//!
+//! Note: the thesis' published "difference" column is relative to the mean of the two
+//! scores, not to the standard one (see [`super::stats::percent_difference_vs_pair_mean`]);
+//! the "diff %" column here follows [`percent_difference`], so the two columns differ
+//! even for identical means.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+use super::runs::{display_game, RunRecord};
+use super::stats::{mann_whitney_u, percent_difference, welch_t_test};
+use super::ReportError;
+
+/// The games of thesis Table 7.2 as ROM ids, in the thesis' row order.
+pub const THESIS_GAMES: [&str; 12] = [
+    "asteroids",
+    "crazy_climber",
+    "skiing",
+    "kangaroo",
+    "seaquest",
+    "krull",
+    "alien",
+    "amidar",
+    "frostbite",
+    "solaris",
+    "private_eye",
+    "venture",
+];
+
+/// One row of the thesis' published Table 7.2 (best of 5 runs, 4e9 frames, Large net).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PublishedRow {
+    /// ROM id.
+    pub game: &'static str,
+    /// Standard elite's 30-episode mean.
+    pub standard: f64,
+    /// Recurrent elite's 30-episode mean.
+    pub recurrent: f64,
+    /// The published difference in percent.
+    pub difference_percent: f64,
+    /// The published p-value (an upper bound when `p_is_bound`).
+    pub p: f64,
+    /// Whether the thesis printed `p < value` (R's `< 2.2e-16`).
+    pub p_is_bound: bool,
+}
+
+const fn published(
+    game: &'static str,
+    standard: f64,
+    recurrent: f64,
+    difference_percent: f64,
+    p: f64,
+    p_is_bound: bool,
+) -> PublishedRow {
+    PublishedRow {
+        game,
+        standard,
+        recurrent,
+        difference_percent,
+        p,
+        p_is_bound,
+    }
+}
+
+/// Thesis Table 7.2 as published (shared/spec/deep-ga.md, "Reporting").
+pub const PUBLISHED: [PublishedRow; 12] = [
+    published("asteroids", 2120.0, 3690.0, 54.0, 2.5e-07, false),
+    published("crazy_climber", 68600.0, 84600.0, 21.0, 6.3e-05, false),
+    published("skiing", -5540.0, -5540.0, 0.0, 1.0, false),
+    published("kangaroo", 11300.0, 14500.0, 24.0, 2.2e-16, true),
+    published("seaquest", 1500.0, 1760.0, 16.0, 0.033, false),
+    published("krull", 10900.0, 9500.0, -13.0, 5.6e-04, false),
+    published("alien", 3070.0, 4090.0, 29.0, 2.2e-16, true),
+    published("amidar", 418.0, 462.0, 10.0, 2.2e-16, true),
+    published("frostbite", 8640.0, 8510.0, -2.0, 6.7e-14, false),
+    published("solaris", 5460.0, 5360.0, -2.0, 0.371, false),
+    published("private_eye", 15200.0, 15100.0, -1.0, 4.0e-05, false),
+    published("venture", 1410.0, 1340.0, -5.0, 0.0061, false),
+];
+
+/// The published row of a game, if the thesis has one.
+pub fn published_row(game: &str) -> Option<&'static PublishedRow> {
+    PUBLISHED.iter().find(|r| r.game == game)
+}
+
+/// The best run of one side.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BestRun {
+    /// Its run folder.
+    pub dir: PathBuf,
+    /// Its seed.
+    pub seed: u64,
+    /// Its evaluation mean.
+    pub mean: f64,
+    /// Its evaluation episode scores.
+    pub scores: Vec<f64>,
+}
+
+/// One side (standard or recurrent) of a row.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Side {
+    /// Runs of this side.
+    pub runs: usize,
+    /// Runs with an `eval.json`.
+    pub evaluated: usize,
+    /// The run with the highest evaluation mean.
+    pub best: Option<BestRun>,
+}
+
+/// One row of the table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TableRow {
+    /// ROM id.
+    pub game: String,
+    /// Network size (`large` / `small`).
+    pub arch: String,
+    /// Evaluation protocol of the row's `eval.json` files (`None` when there is none).
+    pub protocol: Option<String>,
+    /// Standard networks.
+    pub standard: Side,
+    /// Recurrent networks.
+    pub recurrent: Side,
+    /// `(rec - std) / |std| * 100` of the best runs' means.
+    pub diff_percent: Option<f64>,
+    /// Welch's t-test p between the best runs' scores (needs 2 scores per side).
+    pub welch_p: Option<f64>,
+    /// Mann–Whitney p between the best runs' scores.
+    pub mann_whitney_p: Option<f64>,
+    /// The thesis' numbers (with `published = true`, `large` rows of thesis games).
+    pub published: Option<PublishedRow>,
+}
+
+/// Sort key of a (game, network size) row: thesis games in thesis order, then other
+/// games alphabetically; `large` before `small` before anything else.
+pub(crate) type RowKey = (usize, String, usize, String);
+
+/// The [`RowKey`] of a game and network size.
+pub(crate) fn row_key(game: &str, arch: &str) -> RowKey {
+    let game_order = THESIS_GAMES
+        .iter()
+        .position(|g| *g == game)
+        .unwrap_or(THESIS_GAMES.len());
+    let arch_order = match arch {
+        "large" => 0,
+        "small" => 1,
+        _ => 2,
+    };
+    (game_order, game.to_string(), arch_order, arch.to_string())
+}
+
+fn side_of(runs: &[&RunRecord]) -> Side {
+    let mut side = Side {
+        runs: runs.len(),
+        ..Side::default()
+    };
+    for r in runs {
+        if let Some(e) = &r.eval {
+            side.evaluated += 1;
+            let better = side.best.as_ref().is_none_or(|b| e.mean > b.mean);
+            if better {
+                side.best = Some(BestRun {
+                    dir: r.dir.clone(),
+                    seed: r.seed,
+                    mean: e.mean,
+                    scores: e.scores.clone(),
+                });
+            }
+        }
+    }
+    side
+}
+
+/// Builds the table rows from loaded runs.
+///
+/// Fails when one row's `eval.json` files mix protocols (`thesis` and `v5`), since their
+/// scores are not comparable.
+pub fn build_rows(runs: &[RunRecord], with_published: bool) -> Result<Vec<TableRow>, ReportError> {
+    let mut groups: BTreeMap<RowKey, Vec<&RunRecord>> = BTreeMap::new();
+    for r in runs {
+        groups.entry(row_key(&r.game, &r.arch)).or_default().push(r);
+    }
+    let mut rows = Vec::new();
+    for ((_, game, _, arch), group) in groups {
+        let mut protocols: Vec<&str> = group
+            .iter()
+            .filter_map(|r| r.eval.as_ref().map(|e| e.protocol.as_str()))
+            .collect();
+        protocols.sort_unstable();
+        protocols.dedup();
+        if protocols.len() > 1 {
+            return Err(ReportError::MixedProtocols {
+                game,
+                arch,
+                protocols: protocols.join(", "),
+            });
+        }
+        let std_runs: Vec<&RunRecord> = group.iter().copied().filter(|r| !r.recurrent).collect();
+        let rec_runs: Vec<&RunRecord> = group.iter().copied().filter(|r| r.recurrent).collect();
+        let standard = side_of(&std_runs);
+        let recurrent = side_of(&rec_runs);
+        let (mut diff, mut welch, mut mw) = (None, None, None);
+        if let (Some(s), Some(r)) = (&standard.best, &recurrent.best) {
+            diff = Some(percent_difference(s.mean, r.mean));
+            welch = welch_t_test(&s.scores, &r.scores)
+                .ok()
+                .map(|t| t.p_two_sided);
+            mw = mann_whitney_u(&s.scores, &r.scores)
+                .ok()
+                .map(|m| m.p_two_sided);
+        }
+        let published = if with_published && arch == "large" {
+            published_row(&game).copied()
+        } else {
+            None
+        };
+        rows.push(TableRow {
+            protocol: protocols.first().map(|p| p.to_string()),
+            game,
+            arch,
+            standard,
+            recurrent,
+            diff_percent: diff,
+            welch_p: welch,
+            mann_whitney_p: mw,
+            published,
+        });
+    }
+    Ok(rows)
+}
+
+/// A p-value for people: `0.033`, `6.3e-5`, `0` (underflow).
+pub fn fmt_p(p: f64) -> String {
+    if p == 0.0 {
+        "0".to_string()
+    } else if p < 1e-3 {
+        format!("{p:.1e}")
+    } else {
+        format!("{p:.3}")
+    }
+}
+
+fn fmt_pub_p(r: &PublishedRow) -> String {
+    if r.p_is_bound {
+        format!("< {:.1e}", r.p)
+    } else {
+        fmt_p(r.p)
+    }
+}
+
+fn fmt_diff(d: f64) -> String {
+    if d.is_infinite() {
+        if d > 0.0 { "+inf" } else { "-inf" }.to_string()
+    } else {
+        format!("{d:+.1}")
+    }
+}
+
+fn fmt_runs(s: &Side) -> String {
+    if s.evaluated == s.runs {
+        s.runs.to_string()
+    } else {
+        format!("{}/{}", s.evaluated, s.runs)
+    }
+}
+
+const DASH: &str = "-";
+
+/// The cells of a row as people read them (`-` when missing).
+fn display_cells(row: &TableRow, with_published: bool) -> Vec<String> {
+    let opt = |v: Option<String>| v.unwrap_or_else(|| DASH.to_string());
+    let mean = |s: &Side| opt(s.best.as_ref().map(|b| format!("{:.1}", b.mean)));
+    let mut cells = vec![
+        display_game(&row.game),
+        row.arch.clone(),
+        opt(row.protocol.clone()),
+        fmt_runs(&row.standard),
+        mean(&row.standard),
+        fmt_runs(&row.recurrent),
+        mean(&row.recurrent),
+        opt(row.diff_percent.map(fmt_diff)),
+        opt(row.welch_p.map(fmt_p)),
+        opt(row.mann_whitney_p.map(fmt_p)),
+    ];
+    if with_published {
+        match &row.published {
+            Some(p) => cells.extend([
+                format!("{}", p.standard),
+                format!("{}", p.recurrent),
+                if p.difference_percent == 0.0 {
+                    "0".to_string()
+                } else {
+                    format!("{:+}", p.difference_percent)
+                },
+                fmt_pub_p(p),
+            ]),
+            None => cells.extend(std::iter::repeat_n(DASH.to_string(), 4)),
+        }
+    }
+    cells
+}
+
+fn display_header(with_published: bool) -> Vec<&'static str> {
+    let mut h = vec![
+        "game",
+        "net",
+        "protocol",
+        "std runs",
+        "standard",
+        "rec runs",
+        "recurrent",
+        "diff %",
+        "Welch p",
+        "M-W p",
+    ];
+    if with_published {
+        h.extend(["pub standard", "pub recurrent", "pub diff %", "pub p"]);
+    }
+    h
+}
+
+/// The table as aligned plain text (first column left-aligned, others right-aligned).
+/// `runs` shows `evaluated/total` when some runs have no `eval.json`.
+pub fn render_text(rows: &[TableRow], with_published: bool) -> String {
+    let header = display_header(with_published);
+    let body: Vec<Vec<String>> = rows
+        .iter()
+        .map(|r| display_cells(r, with_published))
+        .collect();
+    let mut widths: Vec<usize> = header.iter().map(|h| h.len()).collect();
+    for cells in &body {
+        for (w, c) in widths.iter_mut().zip(cells) {
+            *w = (*w).max(c.chars().count());
+        }
+    }
+    let mut out = String::new();
+    let line = |out: &mut String, cells: Vec<String>| {
+        let parts: Vec<String> = cells
+            .iter()
+            .zip(&widths)
+            .enumerate()
+            .map(|(i, (c, w))| {
+                if i == 0 {
+                    format!("{c:<w$}")
+                } else {
+                    format!("{c:>w$}")
+                }
+            })
+            .collect();
+        let _ = writeln!(out, "{}", parts.join("  ").trim_end());
+    };
+    line(&mut out, header.iter().map(|h| h.to_string()).collect());
+    let total: usize = widths.iter().sum::<usize>() + 2 * (widths.len() - 1);
+    let _ = writeln!(out, "{}", "-".repeat(total));
+    for cells in body {
+        line(&mut out, cells);
+    }
+    out
+}
+
+/// The table as GitHub Markdown.
+pub fn render_markdown(rows: &[TableRow], with_published: bool) -> String {
+    let header = display_header(with_published);
+    let mut out = String::new();
+    let _ = writeln!(out, "| {} |", header.join(" | "));
+    let _ = writeln!(
+        out,
+        "|{}",
+        header
+            .iter()
+            .enumerate()
+            .map(|(i, _)| if i == 0 { "---|" } else { "---:|" })
+            .collect::<String>()
+    );
+    for r in rows {
+        let _ = writeln!(out, "| {} |", display_cells(r, with_published).join(" | "));
+    }
+    out
+}
+
+/// The table as CSV: full-precision numbers, empty fields where a value is missing,
+/// the best runs' folders in the last columns.
+pub fn render_csv(rows: &[TableRow], with_published: bool) -> String {
+    let num = |v: Option<f64>| v.map(|x| x.to_string()).unwrap_or_default();
+    let mut header = vec![
+        "game",
+        "net",
+        "protocol",
+        "standard_runs",
+        "standard_evaluated",
+        "standard_mean",
+        "recurrent_runs",
+        "recurrent_evaluated",
+        "recurrent_mean",
+        "diff_percent",
+        "welch_p",
+        "mann_whitney_p",
+    ];
+    if with_published {
+        header.extend([
+            "published_standard",
+            "published_recurrent",
+            "published_diff_percent",
+            "published_p",
+            "published_p_is_upper_bound",
+        ]);
+    }
+    header.extend(["standard_best_dir", "recurrent_best_dir"]);
+    let mut out = header.join(",");
+    out.push('\n');
+    for r in rows {
+        let best_mean = |s: &Side| num(s.best.as_ref().map(|b| b.mean));
+        let best_dir = |s: &Side| {
+            s.best
+                .as_ref()
+                .map(|b| csv_field(&b.dir.display().to_string()))
+                .unwrap_or_default()
+        };
+        let mut f = vec![
+            r.game.clone(),
+            r.arch.clone(),
+            r.protocol.clone().unwrap_or_default(),
+            r.standard.runs.to_string(),
+            r.standard.evaluated.to_string(),
+            best_mean(&r.standard),
+            r.recurrent.runs.to_string(),
+            r.recurrent.evaluated.to_string(),
+            best_mean(&r.recurrent),
+            num(r.diff_percent),
+            num(r.welch_p),
+            num(r.mann_whitney_p),
+        ];
+        if with_published {
+            match &r.published {
+                Some(p) => f.extend([
+                    p.standard.to_string(),
+                    p.recurrent.to_string(),
+                    p.difference_percent.to_string(),
+                    p.p.to_string(),
+                    p.p_is_bound.to_string(),
+                ]),
+                None => f.extend(std::iter::repeat_n(String::new(), 5)),
+            }
+        }
+        f.push(best_dir(&r.standard));
+        f.push(best_dir(&r.recurrent));
+        out.push_str(&f.join(","));
+        out.push('\n');
+    }
+    out
+}
+
+/// Quotes a CSV field when it holds a comma, a quote or a line break.
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::runs::EvalScores;
+    use super::*;
+
+    fn run(game: &str, rec: bool, seed: u64, scores: Option<Vec<f64>>) -> RunRecord {
+        RunRecord {
+            dir: PathBuf::from(format!("/r/{game}/{rec}/{seed}")),
+            game: game.to_string(),
+            arch: "large".to_string(),
+            recurrent: rec,
+            seed,
+            curve: vec![],
+            eval: scores.map(|s| EvalScores {
+                mean: s.iter().sum::<f64>() / s.len() as f64,
+                scores: s,
+                protocol: "thesis".to_string(),
+            }),
+        }
+    }
+
+    #[test]
+    fn rows_follow_thesis_order_then_alphabetical() {
+        let runs = vec![
+            run("zaxxon", false, 1, None),
+            run("frostbite", false, 1, None),
+            run("breakout", true, 1, None),
+            run("asteroids", true, 1, None),
+        ];
+        let rows = build_rows(&runs, true).unwrap();
+        let games: Vec<&str> = rows.iter().map(|r| r.game.as_str()).collect();
+        assert_eq!(games, ["asteroids", "frostbite", "breakout", "zaxxon"]);
+        assert!(rows[0].published.is_some() && rows[2].published.is_none());
+        let text = render_text(&rows, true);
+        assert!(
+            text.contains("< 2.2e-16") || text.contains("2.5e-7"),
+            "{text}"
+        );
+    }
+
+    #[test]
+    fn best_run_and_missing_side() {
+        let runs = vec![
+            run("alien", false, 1, Some(vec![1.0, 2.0, 3.0])),
+            run("alien", false, 2, Some(vec![4.0, 5.0, 6.0])),
+            run("alien", false, 3, None),
+            run("alien", true, 1, Some(vec![10.0, 11.0, 12.0])),
+            run("krull", true, 1, Some(vec![1.0, 2.0])),
+        ];
+        let rows = build_rows(&runs, false).unwrap();
+        let alien = &rows[1];
+        assert_eq!(alien.game, "alien");
+        assert_eq!((alien.standard.runs, alien.standard.evaluated), (3, 2));
+        assert_eq!(alien.standard.best.as_ref().unwrap().seed, 2);
+        assert_eq!(alien.diff_percent, Some(120.0));
+        let krull = &rows[0];
+        assert!(krull.standard.best.is_none() && krull.welch_p.is_none());
+        let text = render_text(&rows, false);
+        let krull_line = text.lines().find(|l| l.starts_with("Krull")).unwrap();
+        assert!(krull_line.contains(" - "), "{krull_line}");
+        let md = render_markdown(&rows, false);
+        assert!(
+            md.contains("| Alien | large | thesis | 2/3 | 5.0 | 1 | 11.0 | +120.0 |"),
+            "{md}"
+        );
+    }
+
+    #[test]
+    fn mixed_protocols_are_refused() {
+        let mut r = run("alien", true, 1, Some(vec![1.0, 2.0]));
+        if let Some(e) = r.eval.as_mut() {
+            e.protocol = "v5".to_string();
+        }
+        let runs = vec![run("alien", false, 1, Some(vec![1.0, 2.0])), r];
+        let e = build_rows(&runs, false).unwrap_err().to_string();
+        assert!(e.contains("thesis, v5"), "{e}");
+    }
+
+    #[test]
+    fn csv_quotes_paths() {
+        assert_eq!(csv_field("a,b"), "\"a,b\"");
+        assert_eq!(csv_field("ab"), "ab");
+    }
+}
