@@ -78,14 +78,19 @@ fn forward_us(cfg: &NetConfig, actions: usize, n: usize) -> Result<f64> {
     time(n, || Ok(net.forward(1)?))
 }
 
-/// End-to-end: one thread plays `individuals` fresh children (mutation included).
-fn end_to_end(game: &str, net: &NetConfig, individuals: usize) -> Result<(f64, f64)> {
+/// End-to-end: `threads` threads play `individuals` fresh children (mutation included).
+fn end_to_end(
+    game: &str,
+    net: &NetConfig,
+    individuals: usize,
+    threads: usize,
+) -> Result<(f64, f64)> {
     let mut cfg = Config::from_str_with(DEFAULT_CONFIG, "bench", &[])?;
     if let crate::config::EnvConfig::Atari(a) = &mut cfg.env {
         a.game = game.to_string();
     }
     cfg.net = net.clone();
-    let mut eval = LocalEvaluator::new(&cfg.env, &cfg.net, 1)?;
+    let mut eval = LocalEvaluator::new(&cfg.env, &cfg.net, threads)?;
     let mut parent = vec![0f32; eval.layout().total()];
     crate::genome::init_params(eval.layout(), 1, &mut parent);
     let cache = vec![Arc::new(parent)];
@@ -182,9 +187,11 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<Row>> {
         "net", "floor f/s", "e2e f/s", "ratio"
     );
     let mut e2e = Vec::new();
+    let mut per_individual = Vec::new();
     for (i, c) in cfgs.iter().enumerate() {
         let floor = 4.0 * 1e6 / (step + fwd[i]);
-        let (fps, per_ind) = end_to_end(&opts.game, c, opts.individuals)?;
+        let (fps, per_ind) = end_to_end(&opts.game, c, opts.individuals, 1)?;
+        per_individual.push(per_ind);
         e2e.push(fps);
         println!(
             "{:<14} {:>12.0} {:>12.0} {:>8.2}  >= 0.85 x floor: {}  ({:.0} ms per individual)",

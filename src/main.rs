@@ -77,6 +77,13 @@ enum Cmd {
         #[arg(long, value_enum, default_value_t = Protocol::Thesis)]
         protocol: Protocol,
     },
+    /// The RC Task's Robustness Test for a deep-GA elite trained on the pixel RC Task.
+    Robustness {
+        elite: PathBuf,
+        /// Number of fixed worlds (the test uses 10,000).
+        #[arg(long, default_value_t = 10_000)]
+        worlds: usize,
+    },
     /// Thesis Table 7.2 from a tree of run folders (text, CSV and Markdown).
     Table {
         results: PathBuf,
@@ -174,6 +181,10 @@ enum Cmd {
         /// Output JSON (default: <elite>.eval-<protocol>.json; never overwritten).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Score a uniform-random policy on the elite's game, protocol and episode seeds
+        /// instead (the baseline); written to <elite>.random-<protocol>.json.
+        #[arg(long)]
+        random: bool,
     },
 }
 
@@ -306,6 +317,20 @@ fn run() -> Result<ExitCode> {
                 g(c.mann_whitney_p)
             );
         }
+        Cmd::Robustness { elite, worlds } => {
+            let (file, params) = EliteFile::load(&elite)?;
+            let t = std::time::Instant::now();
+            let r = deepga::score::elite_robustness(&file, &params, worlds)?;
+            println!(
+                "Robustness Test: {} / {} worlds completed ({:.2} %), mean age {:.2}; deaths: {:?} ({:.1} s)",
+                r.completed,
+                r.worlds,
+                100.0 * r.completion,
+                r.mean_age,
+                r.deaths,
+                t.elapsed().as_secs_f64()
+            );
+        }
         Cmd::Table {
             results,
             out,
@@ -387,6 +412,7 @@ fn run() -> Result<ExitCode> {
             eval_seed,
             threads,
             out,
+            random,
         } => {
             let (file, params) = EliteFile::load(&elite)?;
             let opts = EvalOptions {
@@ -396,12 +422,18 @@ fn run() -> Result<ExitCode> {
                 threads,
                 show_progress: true,
             };
-            let report = evaluate(&file, &params, &elite.display().to_string(), &opts)?;
+            let label = elite.display().to_string();
+            let report = if random {
+                deepga::score::evaluate_random(&file, &label, &opts)?
+            } else {
+                evaluate(&file, &params, &label, &opts)?
+            };
             let proto = match protocol {
                 Protocol::Thesis => "thesis",
                 Protocol::V5 => "v5",
             };
-            let out = out.unwrap_or_else(|| elite.with_extension(format!("eval-{proto}.json")));
+            let kind = if random { "random" } else { "eval" };
+            let out = out.unwrap_or_else(|| elite.with_extension(format!("{kind}-{proto}.json")));
             write_new(&out, serde_json::to_string_pretty(&report)?.as_bytes())
                 .context("writing the eval report")?;
             println!(

@@ -160,3 +160,118 @@ pub fn evaluate(
         std,
     })
 }
+
+/// A deep-GA network as a pixel policy for the RC Task's Robustness Test.
+struct NetPolicy {
+    net: crate::net::Network,
+}
+
+impl crate::rc::pixel::PixelPolicy for NetPolicy {
+    fn act(&mut self, obs: &[f32]) -> usize {
+        self.net.input_mut(0).copy_from_slice(obs);
+        match self.net.forward(1) {
+            Ok(()) => self.net.action(0),
+            Err(_) => 0,
+        }
+    }
+}
+
+/// The RC Task's Robustness Test (10,000 fixed worlds at river width 3) for a deep-GA
+/// elite trained on the pixel RC Task.
+pub fn elite_robustness(
+    elite: &EliteFile,
+    params: &[f32],
+    worlds: usize,
+) -> Result<crate::rc::robustness::RobustnessReport, EliteError> {
+    let EnvConfig::RcPixel(cfg) = &elite.env else {
+        return Err(EliteError::Malformed {
+            path: "<elite>".into(),
+            msg: "the Robustness Test needs an elite trained on the pixel RC Task (env.kind = \"rc_pixel\")".into(),
+        });
+    };
+    tch::set_num_threads(1);
+    // Checked once here, so the per-chunk constructors below cannot fail.
+    crate::net::Network::new(&elite.net, elite.io, 1).map_err(crate::eval::EvalError::from)?;
+    crate::rc::pixel::PixelPolicyAgent::new(
+        NetPolicy {
+            net: crate::net::Network::new(&elite.net, elite.io, 1)
+                .map_err(crate::eval::EvalError::from)?,
+        },
+        cfg,
+    )
+    .map_err(|e| EliteError::Malformed {
+        path: "<elite>".into(),
+        msg: e.to_string(),
+    })?;
+    let make = || {
+        let mut net = crate::net::Network::new(&elite.net, elite.io, 1).expect("checked above");
+        net.params_mut().copy_from_slice(params);
+        crate::rc::pixel::PixelPolicyAgent::new(NetPolicy { net }, cfg).expect("checked above")
+    };
+    Ok(crate::rc::robustness::run_robustness(
+        make,
+        worlds,
+        cfg.step_limit,
+        |_| {},
+    ))
+}
+
+/// A uniform-random policy on an elite's task, protocol and episode seeds: the baseline
+/// an elite is compared with. The policy's own RNG is seeded from each episode seed.
+pub fn evaluate_random(
+    elite: &EliteFile,
+    label: &str,
+    opts: &EvalOptions,
+) -> Result<EvalReport, EliteError> {
+    use rand::{RngExt, SeedableRng};
+    let (env_cfg, cap) = protocol_env(&elite.env, opts.protocol);
+    let seeds = episode_seeds(opts.eval_seed, opts.episodes);
+    let threads = if opts.threads == 0 {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    } else {
+        opts.threads
+    };
+    let mut envs = (0..threads.min(opts.episodes.max(1)))
+        .map(|_| crate::eval::make_env(&env_cfg))
+        .collect::<Result<Vec<_>, _>>()?;
+    let eps: Vec<Episode> = parallel_map(&mut envs, seeds.len(), None, |env, i| {
+        let mut rng =
+            rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(derive(seeds[i], &[EVAL_TAG]));
+        let mut obs = vec![0f32; env.obs_len()];
+        env.set_frame_cap(cap);
+        env.reset(seeds[i], &mut obs)?;
+        let (mut ret, mut steps) = (0.0, 0);
+        loop {
+            let s = env.step(rng.random_range(0..env.num_actions()), &mut obs)?;
+            ret += s.reward;
+            steps += 1;
+            if s.done {
+                break;
+            }
+        }
+        Ok(Episode {
+            ret,
+            frames: env.frames(),
+            steps,
+        })
+    })?;
+    let scores: Vec<f64> = eps.iter().map(|e| e.ret).collect();
+    let (mean, std) = mean_std(&scores);
+    Ok(EvalReport {
+        elite: label.to_string(),
+        game: elite.env.name(),
+        arch: "random".into(),
+        protocol: opts.protocol,
+        frame_cap: cap,
+        eval_seed: opts.eval_seed,
+        episode_seeds: seeds,
+        frames: eps.iter().map(|e| e.frames).collect(),
+        min: scores.iter().cloned().fold(f64::INFINITY, f64::min),
+        max: scores.iter().cloned().fold(f64::NEG_INFINITY, f64::max),
+        scores,
+        mean,
+        std,
+    })
+}
