@@ -43,6 +43,36 @@ pub struct EvalReport {
     pub max: f64,
 }
 
+impl EvalReport {
+    fn new(
+        label: &str,
+        elite: &EliteFile,
+        arch: String,
+        opts: &EvalOptions,
+        cap: u64,
+        seeds: Vec<u64>,
+        eps: &[Episode],
+    ) -> Self {
+        let scores: Vec<f64> = eps.iter().map(|e| e.ret).collect();
+        let (mean, std) = mean_std(&scores);
+        EvalReport {
+            elite: label.to_string(),
+            game: elite.env.name(),
+            arch,
+            protocol: opts.protocol,
+            frame_cap: cap,
+            eval_seed: opts.eval_seed,
+            episode_seeds: seeds,
+            frames: eps.iter().map(|e| e.frames).collect(),
+            min: scores.iter().cloned().fold(f64::INFINITY, f64::min),
+            max: scores.iter().cloned().fold(f64::NEG_INFINITY, f64::max),
+            scores,
+            mean,
+            std,
+        }
+    }
+}
+
 /// Sample mean and standard deviation (n - 1).
 pub fn mean_std(v: &[f64]) -> (f64, f64) {
     let n = v.len() as f64;
@@ -142,23 +172,15 @@ pub fn evaluate(
     if let Some(b) = bar {
         b.finish_and_clear();
     }
-    let scores: Vec<f64> = eps.iter().map(|e| e.ret).collect();
-    let (mean, std) = mean_std(&scores);
-    Ok(EvalReport {
-        elite: label.to_string(),
-        game: elite.env.name(),
-        arch: elite.net.tag(),
-        protocol: opts.protocol,
-        frame_cap: cap,
-        eval_seed: opts.eval_seed,
-        episode_seeds: seeds,
-        frames: eps.iter().map(|e| e.frames).collect(),
-        min: scores.iter().cloned().fold(f64::INFINITY, f64::min),
-        max: scores.iter().cloned().fold(f64::NEG_INFINITY, f64::max),
-        scores,
-        mean,
-        std,
-    })
+    Ok(EvalReport::new(
+        label,
+        elite,
+        elite.net.tag(),
+        opts,
+        cap,
+        seeds,
+        &eps,
+    ))
 }
 
 /// A deep-GA network as a pixel policy for the RC Task's Robustness Test.
@@ -257,21 +279,13 @@ pub fn evaluate_random(
             steps,
         })
     })?;
-    let scores: Vec<f64> = eps.iter().map(|e| e.ret).collect();
-    let (mean, std) = mean_std(&scores);
-    Ok(EvalReport {
-        elite: label.to_string(),
-        game: elite.env.name(),
-        arch: "random".into(),
-        protocol: opts.protocol,
-        frame_cap: cap,
-        eval_seed: opts.eval_seed,
-        episode_seeds: seeds,
-        frames: eps.iter().map(|e| e.frames).collect(),
-        min: scores.iter().cloned().fold(f64::INFINITY, f64::min),
-        max: scores.iter().cloned().fold(f64::NEG_INFINITY, f64::max),
-        scores,
-        mean,
-        std,
-    })
+    Ok(EvalReport::new(
+        label,
+        elite,
+        "random".into(),
+        opts,
+        cap,
+        seeds,
+        &eps,
+    ))
 }

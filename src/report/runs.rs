@@ -118,32 +118,7 @@ fn read_text(path: &Path) -> Result<String, ReportError> {
 /// Normalises a game name to its snake_case ROM id: `frostbite`, `ALE/Frostbite-v5` and
 /// `FrostbiteNoFrameskip-v4` all give `frostbite`. `None` for any other form.
 pub fn normalize_game(name: &str) -> Option<String> {
-    let camel = if let Some(rest) = name.strip_prefix("ALE/") {
-        rest.strip_suffix("-v5")?
-    } else if let Some(camel) = name.strip_suffix("NoFrameskip-v4") {
-        camel
-    } else {
-        let ok = !name.is_empty()
-            && name
-                .chars()
-                .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_');
-        return ok.then(|| name.to_string());
-    };
-    if camel.is_empty() || !camel.chars().all(|c| c.is_ascii_alphanumeric()) {
-        return None;
-    }
-    let mut out = String::new();
-    for (i, c) in camel.chars().enumerate() {
-        if c.is_ascii_uppercase() {
-            if i > 0 {
-                out.push('_');
-            }
-            out.push(c.to_ascii_lowercase());
-        } else {
-            out.push(c);
-        }
-    }
-    Some(out)
+    crate::games::parse_game(name).ok().map(|g| g.rom)
 }
 
 /// The display name of a ROM id: `crazy_climber` -> `Crazy Climber`.
