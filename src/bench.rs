@@ -148,6 +148,35 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<Row>> {
         });
         fwd.push(us);
     }
+    // The fused recurrence alone: 32 maps of 21 x 21, K = 21.
+    let (planes, side, k) = (32usize, 21usize, 21usize);
+    let o: Vec<f32> = (0..planes * side * side)
+        .map(|i| ((i * 7919) % 1000) as f32 / 1000.0)
+        .collect();
+    let kernel: Vec<f32> = (0..planes * 9)
+        .map(|i| ((i % 9) as f32 - 4.0) * 0.01)
+        .collect();
+    let mut scratch = vec![0f32; crate::net::recurrence_scratch_len(side, side)];
+    let mut out = vec![0f32; o.len()];
+    let rec_us = time(opts.forwards * 5, || {
+        crate::net::recurrence(
+            &o,
+            &kernel,
+            planes,
+            planes,
+            side,
+            side,
+            k,
+            &mut scratch,
+            &mut out,
+        );
+        Ok(())
+    })?;
+    rows.push(Row {
+        component: "recurrent layer alone (fused, 32 x 21 x 21, K = 21)".into(),
+        micros: rec_us,
+        note: String::new(),
+    });
     let large = NetConfig::new(Arch::Large, false);
     let mut mutation = vec![
         0f32;

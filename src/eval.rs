@@ -206,6 +206,9 @@ pub fn parallel_map<W: Send, T: Send>(
         for w in workers.iter_mut() {
             let (next, results, f) = (&next, &results, &f);
             s.spawn(move || loop {
+                // OpenMP's thread count is per thread: each worker asks libtorch for one,
+                // or every op would fan out over all cores and oversubscribe them.
+                tch::set_num_threads(1);
                 let i = next.fetch_add(1, Ordering::Relaxed);
                 if i >= n {
                     break;

@@ -226,6 +226,7 @@ pub fn elite_robustness(
         msg: e.to_string(),
     })?;
     let make = || {
+        tch::set_num_threads(1); // per thread (OpenMP), on each rayon worker
         let mut net = crate::net::Network::new(&elite.net, elite.io, 1).expect("checked above");
         net.params_mut().copy_from_slice(params);
         crate::rc::pixel::PixelPolicyAgent::new(NetPolicy { net }, cfg).expect("checked above")
