@@ -152,3 +152,44 @@ fn gif_and_activation_pictures_decode_with_the_expected_sizes() {
     assert!(maps.width() >= 16 * 21 * 3, "{}", maps.width());
     assert!(maps.height() >= 6 * 21 * 3, "{}", maps.height());
 }
+
+/// The elites shipped in models/ rebuild from their seed chains and replay the first
+/// episodes of their recorded evaluation exactly.
+#[test]
+fn shipped_models_load_and_reproduce_their_recorded_scores() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
+    for name in ["frostbite-small-standard", "frostbite-small-recurrent"] {
+        let (file, p) = EliteFile::load(&dir.join(format!("{name}.json"))).unwrap();
+        assert_eq!(file.net.recurrent, name.ends_with("recurrent"));
+        let recorded: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.join(format!("{name}.eval-thesis.json"))).unwrap(),
+        )
+        .unwrap();
+        let want: Vec<f64> = recorded["scores"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .take(3)
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        let r = evaluate(
+            &file,
+            &p,
+            name,
+            &EvalOptions {
+                episodes: 3,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(r.scores, want, "{name}");
+        let random: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.join(format!("{name}.random-thesis.json"))).unwrap(),
+        )
+        .unwrap();
+        assert!(
+            recorded["mean"].as_f64().unwrap() > random["mean"].as_f64().unwrap() + 50.0,
+            "{name} beats a random policy clearly"
+        );
+    }
+}
