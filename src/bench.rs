@@ -255,5 +255,61 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<Row>> {
         "recurrent layer, fused vs libtorch (large forward): {:.2}x faster",
         fwd[4] / fwd[1]
     );
+    let share = mut_us * 1e-6 / per_individual[0];
+    let verdict = |ok: bool| if ok { "met" } else { "not met" };
+    println!(
+        "large child's mutation / its episode: {:.2} % (target <= 2 %: {})",
+        100.0 * share,
+        verdict(share <= 0.02)
+    );
+
+    let (fps2, _) = end_to_end(&opts.game, &cfgs[2], opts.individuals * 2, 2)?;
+    let (fps1, _) = end_to_end(&opts.game, &cfgs[2], opts.individuals * 2, 1)?;
+    println!("scaling, small net: 2 threads {fps2:.0} f/s vs 1 thread {fps1:.0} f/s = {:.2}x (target >= 1.8: {})", fps2 / fps1, verdict(fps2 / fps1 >= 1.8));
+    rows.push(Row {
+        component: "small end-to-end frames/s (2 threads)".into(),
+        micros: 1e6 / fps2,
+        note: format!("{:.2}x one thread", fps2 / fps1),
+    });
+
+    // RC Task: the pixel environment and the Robustness Test (Static SM, shipped DN).
+    let mut env = crate::rc::RcPixelEnv::new(crate::rc::PixelEnvConfig::default())?;
+    let mut obs = vec![0f32; env.obs_len()];
+    env.reset(1, &mut obs)?;
+    let mut t = 0usize;
+    let rc_us = time(opts.steps * 10, || {
+        t += 1;
+        if env.step((t * 7) % 18, &mut obs)?.done {
+            env.reset(t as u64, &mut obs)?;
+        }
+        Ok(())
+    })?;
+    println!(
+        "rc pixel env step: {rc_us:.2} us ({:.0} steps/s)",
+        1e6 / rc_us
+    );
+    rows.push(Row {
+        component: "rc pixel env step".into(),
+        micros: rc_us,
+        note: String::new(),
+    });
+    let dn = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("configs/rc_task/pre_evolved_dn.json");
+    let agent = crate::rc::config::AgentFile::load(&dn)?;
+    let t0 = Instant::now();
+    let r = crate::rc::experiment::robustness_of(&agent.agent, 10_000, agent.step_limit, |_| {})?;
+    let secs = t0.elapsed().as_secs_f64();
+    println!(
+        "rc Robustness Test, Static SM, 10,000 worlds on {} threads: {secs:.1} s (target <= 60 s: {}); completion {:.2} %, mean age {:.2}",
+        rayon::current_num_threads(),
+        verdict(secs <= 60.0),
+        100.0 * r.completion,
+        r.mean_age
+    );
+    rows.push(Row {
+        component: "rc Robustness Test (10,000 worlds)".into(),
+        micros: secs * 1e6,
+        note: String::new(),
+    });
     Ok(rows)
 }
