@@ -30,12 +30,21 @@ pub struct Row {
     pub note: String,
 }
 
+/// Microseconds per call: the median over 7 blocks of `n / 7` calls (robust to the
+/// other load on a shared machine).
 fn time<F: FnMut() -> Result<()>>(n: usize, mut f: F) -> Result<f64> {
-    let t = Instant::now();
-    for _ in 0..n {
-        f()?;
+    const BLOCKS: usize = 7;
+    let per = (n / BLOCKS).max(1);
+    let mut blocks = Vec::with_capacity(BLOCKS);
+    for _ in 0..BLOCKS {
+        let t = Instant::now();
+        for _ in 0..per {
+            f()?;
+        }
+        blocks.push(t.elapsed().as_secs_f64() * 1e6 / per as f64);
     }
-    Ok(t.elapsed().as_secs_f64() * 1e6 / n as f64)
+    blocks.sort_by(|a, b| a.total_cmp(b));
+    Ok(blocks[BLOCKS / 2])
 }
 
 fn env_step_us(game: &str, steps: usize) -> Result<f64> {
@@ -153,9 +162,9 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<Row>> {
     let o: Vec<f32> = (0..planes * side * side)
         .map(|i| ((i * 7919) % 1000) as f32 / 1000.0)
         .collect();
-    let kernel: Vec<f32> = (0..planes * 9)
-        .map(|i| ((i % 9) as f32 - 4.0) * 0.01)
-        .collect();
+    // A kernel as `init` draws it (N(0, 1) * recurrent_init_std).
+    let mut kernel = vec![0f32; planes * 9];
+    mutate(11, crate::net::DEFAULT_REC_INIT_STD, &mut kernel);
     let mut scratch = vec![0f32; crate::net::recurrence_scratch_len(side, side)];
     let mut out = vec![0f32; o.len()];
     let rec_us = time(opts.forwards * 5, || {

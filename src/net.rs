@@ -274,7 +274,6 @@ pub struct Network {
     out_w: Tensor,
     out_b: Tensor,
     input_t: Tensor,
-    rec_out_t: Option<Tensor>,
     cfg: NetConfig,
     io: IoShape,
     batch: usize,
@@ -287,11 +286,9 @@ pub struct Network {
     rec: RecBuffers,
 }
 
-/// Buffers of the fused recurrence: o (unpadded), two padded ping-pong maps, output.
+/// Scratch of the fused recurrence (padded o and two padded ping-pong maps).
 struct RecBuffers {
-    o: Vec<f32>,
     scratch: Vec<f32>,
-    out: Vec<f32>,
 }
 
 fn view(buf: &[f32], offset: usize, shape: &[usize]) -> Result<Tensor, NetError> {
@@ -329,11 +326,8 @@ impl Network {
         let params = vec![0f32; layout.total()];
         let input = vec![0f32; batch * io.channels * io.height * io.width];
         let g1 = geoms[0];
-        let plane = g1.out_h * g1.out_w;
         let rec = RecBuffers {
-            o: vec![0.0; batch * g1.spec.out * plane],
             scratch: vec![0.0; recurrence_scratch_len(g1.out_h, g1.out_w)],
-            out: vec![0.0; batch * g1.spec.out * plane],
         };
         let mut convs = Vec::new();
         for (i, g) in geoms.iter().enumerate() {
@@ -366,15 +360,7 @@ impl Network {
             None => (None, 0),
         };
         let _ = flat;
-        let rec_out_t = if cfg.recurrent {
-            Some(view(
-                &rec.out,
-                0,
-                &[batch, g1.spec.out, g1.out_h, g1.out_w],
-            )?)
-        } else {
-            None
-        };
+
         let net = Self {
             input_t: view(&input, 0, &[batch, io.channels, io.height, io.width])?,
             fc_w: view(&params, fw.offset, &fw.shape)?,
@@ -383,7 +369,6 @@ impl Network {
             out_b: view(&params, ob.offset, &ob.shape)?,
             convs,
             rec_w,
-            rec_out_t,
             rec_iters: cfg.recurrent_iters.unwrap_or(g1.out_w),
             rec_offset,
             cfg: cfg.clone(),
@@ -475,10 +460,28 @@ impl Network {
             }
             RecurrentImpl::Fused => {
                 let len = n * g.spec.out * g.out_h * g.out_w;
-                o.f_contiguous()?.f_copy_data(&mut self.rec.o[..len], len)?;
+                let o = o.f_contiguous()?;
+                let out = Tensor::f_empty(
+                    [n as i64, g.spec.out as i64, g.out_h as i64, g.out_w as i64],
+                    (Kind::Float, Device::Cpu),
+                )?;
+                if o.numel() != len || out.numel() != len || o.kind() != Kind::Float {
+                    return Err(NetError::Invalid(
+                        "recurrent layer: unexpected feature-map shape".into(),
+                    ));
+                }
+                // SAFETY: `o` and `out` are contiguous f32 CPU tensors of exactly `len`
+                // elements (checked above), alive until the end of this block; `out` was
+                // just allocated, so nothing else reads or writes it while the slices live.
+                let (o_s, out_s) = unsafe {
+                    (
+                        std::slice::from_raw_parts(o.data_ptr() as *const f32, len),
+                        std::slice::from_raw_parts_mut(out.data_ptr() as *mut f32, len),
+                    )
+                };
                 let kernel = &self.params[self.rec_offset..self.rec_offset + g.spec.out * 9];
                 recurrence(
-                    &self.rec.o[..len],
+                    o_s,
                     kernel,
                     n * g.spec.out,
                     g.spec.out,
@@ -486,13 +489,9 @@ impl Network {
                     g.out_w,
                     self.rec_iters,
                     &mut self.rec.scratch,
-                    &mut self.rec.out[..len],
+                    out_s,
                 );
-                let t = self
-                    .rec_out_t
-                    .as_ref()
-                    .ok_or_else(|| NetError::Invalid("no recurrent buffer".into()))?;
-                Ok(t.f_narrow(0, 0, n as i64)?)
+                Ok(out)
             }
         }
     }
