@@ -180,8 +180,8 @@ impl Worker {
         cache: &[Arc<Vec<f32>>],
         sigma: f32,
     ) -> Result<Vec<Episode>, EvalError> {
-        let layout = self.net.layout().clone();
-        build(job.recipe, &layout, cache, sigma, self.net.params_mut())?;
+        let (layout, params) = self.net.layout_and_params_mut();
+        build(job.recipe, layout, cache, sigma, params)?;
         job.episode_seeds
             .iter()
             .map(|&s| self.play(s, job.frame_cap))

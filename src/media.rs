@@ -55,6 +55,7 @@ pub fn record_gif(
             .render_rgb(&mut buf)
         {
             Some((h, w)) => {
+                // Atari frames are 160 wide; the 84-pixel RC frames get a larger font.
                 let scale = if w >= 120 { 1 } else { 2 };
                 let mut rgb = buf.clone();
                 draw_text_5x7_scaled(

@@ -415,6 +415,11 @@ impl Network {
         crate::genome::build_params(&self.layout, genome, sigma, &mut self.params);
     }
 
+    /// The layout with the parameter vector, to build an individual in place.
+    pub fn layout_and_params_mut(&mut self) -> (&Layout, &mut [f32]) {
+        (&self.layout, &mut self.params)
+    }
+
     /// The flat parameter vector, to write an individual into.
     pub fn params_mut(&mut self) -> &mut [f32] {
         &mut self.params

@@ -212,18 +212,14 @@ pub fn elite_robustness(
         });
     };
     tch::set_num_threads(1);
-    // Checked once here, so the per-chunk constructors below cannot fail.
-    crate::net::Network::new(&elite.net, elite.io, 1).map_err(crate::eval::EvalError::from)?;
-    crate::rc::pixel::PixelPolicyAgent::new(
-        NetPolicy {
-            net: crate::net::Network::new(&elite.net, elite.io, 1)
-                .map_err(crate::eval::EvalError::from)?,
-        },
-        cfg,
-    )
-    .map_err(|e| EliteError::Malformed {
-        path: "<elite>".into(),
-        msg: e.to_string(),
+    // Built once here, so the per-chunk constructors below cannot fail.
+    let check =
+        crate::net::Network::new(&elite.net, elite.io, 1).map_err(crate::eval::EvalError::from)?;
+    crate::rc::pixel::PixelPolicyAgent::new(NetPolicy { net: check }, cfg).map_err(|e| {
+        EliteError::Malformed {
+            path: "<elite>".into(),
+            msg: e.to_string(),
+        }
     })?;
     let make = || {
         tch::set_num_threads(1); // per thread (OpenMP), on each rayon worker
