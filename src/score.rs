@@ -130,6 +130,20 @@ impl Default for EvalOptions {
     }
 }
 
+impl EvalOptions {
+    /// Threads to use: `threads`, or one per core when 0, never more than episodes.
+    pub fn worker_threads(&self) -> usize {
+        let t = if self.threads == 0 {
+            std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1)
+        } else {
+            self.threads
+        };
+        t.min(self.episodes.max(1))
+    }
+}
+
 /// Seeds of the evaluation episodes.
 pub fn episode_seeds(eval_seed: u64, episodes: usize) -> Vec<u64> {
     (0..episodes as u64)
@@ -147,14 +161,7 @@ pub fn evaluate(
     tch::set_num_threads(1);
     let (env, cap) = protocol_env(&elite.env, opts.protocol);
     let seeds = episode_seeds(opts.eval_seed, opts.episodes);
-    let threads = if opts.threads == 0 {
-        std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1)
-    } else {
-        opts.threads
-    };
-    let threads = threads.min(opts.episodes.max(1));
+    let threads = opts.worker_threads();
     let mut workers = (0..threads)
         .map(|_| elite.worker(&env, params))
         .collect::<Result<Vec<_>, _>>()?;
@@ -245,14 +252,8 @@ pub fn evaluate_random(
     use rand::{RngExt, SeedableRng};
     let (env_cfg, cap) = protocol_env(&elite.env, opts.protocol);
     let seeds = episode_seeds(opts.eval_seed, opts.episodes);
-    let threads = if opts.threads == 0 {
-        std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1)
-    } else {
-        opts.threads
-    };
-    let mut envs = (0..threads.min(opts.episodes.max(1)))
+    let threads = opts.worker_threads();
+    let mut envs = (0..threads)
         .map(|_| crate::eval::make_env(&env_cfg))
         .collect::<Result<Vec<_>, _>>()?;
     let eps: Vec<Episode> = parallel_map(&mut envs, seeds.len(), None, |env, i| {
