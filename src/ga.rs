@@ -189,14 +189,9 @@ impl Ga {
     /// seed chains (bit-identical to the cached path).
     pub fn new(state: GaState, layout: Layout) -> Self {
         let sigma = state.config.ga.sigma;
-        let cache = state
-            .parents
-            .par_iter()
-            .map(|g| {
-                let mut v = vec![0f32; layout.total()];
-                crate::genome::build_params(&layout, g, sigma, &mut v);
-                Arc::new(v)
-            })
+        let cache = crate::genome::build_many(&layout, &state.parents, sigma)
+            .into_iter()
+            .map(Arc::new)
             .collect();
         Self {
             state,

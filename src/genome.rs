@@ -101,3 +101,54 @@ pub fn derive(root: u64, path: &[u64]) -> u64 {
     }
     h
 }
+
+/// Builds the parameters of many genomes at once, sharing the work of common prefixes:
+/// the chains form a trie and each trie node costs one mutation, so a population whose
+/// lineages coalesce (as truncation selection makes them) costs about one chain's length
+/// plus the branches, not one full replay per genome. Bit-identical to [`build_params`]
+/// for each genome (the same operations in the same order).
+pub fn build_many(layout: &Layout, genomes: &[Genome], sigma: f32) -> Vec<Vec<f32>> {
+    let mut out: Vec<Option<Vec<f32>>> = vec![None; genomes.len()];
+    // Group by first seed, then recurse on the remaining seeds.
+    let idx: Vec<usize> = (0..genomes.len()).collect();
+    let mut by_root: std::collections::BTreeMap<u64, Vec<usize>> =
+        std::collections::BTreeMap::new();
+    for &i in &idx {
+        by_root.entry(genomes[i].seeds[0]).or_default().push(i);
+    }
+    for (s0, group) in by_root {
+        let mut v = vec![0f32; layout.total()];
+        init_params(layout, s0, &mut v);
+        descend(genomes, group, 1, v, sigma, &mut out);
+    }
+    out.into_iter().map(|v| v.unwrap_or_default()).collect()
+}
+
+fn descend(
+    genomes: &[Genome],
+    group: Vec<usize>,
+    depth: usize,
+    v: Vec<f32>,
+    sigma: f32,
+    out: &mut [Option<Vec<f32>>],
+) {
+    let mut next: std::collections::BTreeMap<u64, Vec<usize>> = std::collections::BTreeMap::new();
+    for i in group {
+        match genomes[i].seeds.get(depth) {
+            None => out[i] = Some(v.clone()),
+            Some(&s) => next.entry(s).or_default().push(i),
+        }
+    }
+    let n = next.len();
+    let mut v = Some(v);
+    for (k, (s, sub)) in next.into_iter().enumerate() {
+        // The last branch takes the vector itself; the others a copy.
+        let mut w = if k + 1 == n {
+            v.take().unwrap_or_default()
+        } else {
+            v.clone().unwrap_or_default()
+        };
+        mutate(s, sigma, &mut w);
+        descend(genomes, sub, depth + 1, w, sigma, out);
+    }
+}

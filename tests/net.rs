@@ -276,3 +276,26 @@ fn writing_parameters_changes_the_output_without_rebuilding() {
     assert_ne!(a, b);
     assert_eq!(b, fresh.outputs(0));
 }
+
+#[test]
+fn building_many_genomes_at_once_equals_building_each() {
+    let net = Network::new(&NetConfig::new(Arch::Small, false), IO, 1).unwrap();
+    let l = net.layout();
+    let base = Genome {
+        seeds: vec![1, 2, 3],
+    };
+    let genomes = vec![
+        base.child(4).child(5),
+        base.child(4),
+        base.clone(),
+        base.child(6),
+        Genome { seeds: vec![9, 2] },
+        base.child(4).child(5),
+    ];
+    let many = deepga::genome::build_many(l, &genomes, 0.002);
+    for (g, v) in genomes.iter().zip(&many) {
+        let mut one = vec![0f32; l.total()];
+        build_params(l, g, 0.002, &mut one);
+        assert_eq!(&one, v, "{:?}", g.seeds);
+    }
+}
