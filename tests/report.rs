@@ -369,3 +369,16 @@ fn grid_png_has_the_expected_size() {
     }
     let _ = fs::remove_dir_all(&root);
 }
+
+#[test]
+fn pixel_rc_task_runs_are_rows_of_their_own() {
+    let root = std::env::temp_dir().join(format!("deepga-report-rc-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let run = root.join("rc1");
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::write(run.join("config.toml"), "seed = 1\n[env]\nkind = \"rc_pixel\"\ncolour = \"rgb\"\n[net]\narch = \"small\"\nrecurrent = false\n").unwrap();
+    std::fs::write(run.join("log.csv"), "generation,frames,elite_validation_mean,elite_individual,elite_mutations,train_best,train_mean,train_median,wall_seconds,frames_per_second\n0,100,0.5,0,0,1,0.2,0,1.0,100\n").unwrap();
+    let r = deepga::report::runs::load_run(&run).unwrap();
+    assert_eq!(r.game, "rc_task-rgb");
+    assert_eq!(deepga::report::runs::display_game(&r.game), "RC Task (rgb)");
+}

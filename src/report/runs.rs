@@ -83,7 +83,27 @@ struct RawConfig {
 
 #[derive(Deserialize)]
 struct RawEnv {
-    game: String,
+    #[serde(default)]
+    kind: Option<String>,
+    #[serde(default)]
+    game: Option<String>,
+    #[serde(default)]
+    colour: Option<String>,
+}
+
+impl RawEnv {
+    /// The task's name as the trainer writes it (`EnvConfig::name`): a ROM id for Atari,
+    /// `rc_task-grey` / `rc_task-rgb` for the pixel RC Task.
+    fn task(&self) -> Option<String> {
+        if self.kind.as_deref() == Some("rc_pixel") {
+            let c = match self.colour.as_deref() {
+                Some("rgb") => "rgb",
+                _ => "grey",
+            };
+            return Some(format!("rc_task-{c}"));
+        }
+        normalize_game(self.game.as_deref()?)
+    }
 }
 
 #[derive(Deserialize)]
@@ -123,6 +143,9 @@ pub fn normalize_game(name: &str) -> Option<String> {
 
 /// The display name of a ROM id: `crazy_climber` -> `Crazy Climber`.
 pub fn display_game(rom: &str) -> String {
+    if let Some(colour) = rom.strip_prefix("rc_task-") {
+        return format!("RC Task ({colour})");
+    }
     rom.split('_')
         .filter(|w| !w.is_empty())
         .map(|w| {
@@ -174,13 +197,13 @@ pub fn load_run(dir: &Path) -> Result<RunRecord, ReportError> {
     let config_path = dir.join(CONFIG_FILE);
     let raw: RawConfig = toml::from_str(&read_text(&config_path)?)
         .map_err(|e| parse_err(&config_path, one_line(e.message())))?;
-    let game = normalize_game(&raw.env.game).ok_or_else(|| {
+    let game = raw.env.task().ok_or_else(|| {
         parse_err(
             &config_path,
             format!(
                 "env.game = {:?} is not a game name (expected e.g. `frostbite`, \
                  `ALE/Frostbite-v5` or `FrostbiteNoFrameskip-v4`)",
-                raw.env.game
+                raw.env.game.as_deref().unwrap_or("")
             ),
         )
     })?;
@@ -197,7 +220,7 @@ pub fn load_run(dir: &Path) -> Result<RunRecord, ReportError> {
     let eval_path = dir.join(EVAL_FILE);
     let eval = if eval_path.is_file() {
         let e = read_eval(&eval_path)?;
-        let eval_game = normalize_game(&e.game);
+        let eval_game = normalize_game(&e.game).or_else(|| Some(e.game.clone()));
         if eval_game.as_deref() != Some(game.as_str()) {
             return Err(parse_err(
                 &eval_path,
