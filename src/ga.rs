@@ -171,6 +171,17 @@ fn median(v: &[f64]) -> f64 {
     }
 }
 
+/// A progress bar for one phase of a generation.
+fn phase_bar(multi: &MultiProgress, len: usize, phase: &str, generation: u64) -> ProgressBar {
+    let b = multi.add(ProgressBar::new(len as u64));
+    let template = format!("  gen {{prefix:>4}} {phase} [{{bar:30}}] {{pos}}/{{len}} {{elapsed}}");
+    b.set_style(
+        ProgressStyle::with_template(&template).unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    b.set_prefix(generation.to_string());
+    b
+}
+
 /// The GA driver: owns the state and the parent cache between generations.
 pub struct Ga {
     pub state: GaState,
@@ -252,17 +263,7 @@ impl Ga {
                 frame_cap: cap,
             })
             .collect();
-        let bar = bars.map(|m| {
-            let b = m.add(ProgressBar::new(n as u64));
-            b.set_style(
-                ProgressStyle::with_template(
-                    "  gen {prefix:>4} train    [{bar:30}] {pos}/{len} {elapsed}",
-                )
-                .unwrap_or_else(|_| ProgressStyle::default_bar()),
-            );
-            b.set_prefix(g.to_string());
-            b
-        });
+        let bar = bars.map(|m| phase_bar(m, n, "train   ", g));
         let train = eval.evaluate(&jobs, &self.cache, ga.sigma, bar.as_ref())?;
         if let Some(b) = bar {
             b.finish_and_clear();
@@ -313,17 +314,7 @@ impl Ga {
                 })
             })
             .collect();
-        let bar = bars.map(|m| {
-            let b = m.add(ProgressBar::new(jobs.len() as u64));
-            b.set_style(
-                ProgressStyle::with_template(
-                    "  gen {prefix:>4} validate [{bar:30}] {pos}/{len} {elapsed}",
-                )
-                .unwrap_or_else(|_| ProgressStyle::default_bar()),
-            );
-            b.set_prefix(g.to_string());
-            b
-        });
+        let bar = bars.map(|m| phase_bar(m, jobs.len(), "validate", g));
         let val = eval.evaluate(&jobs, &cand_params, sigma, bar.as_ref())?;
         if let Some(b) = bar {
             b.finish_and_clear();
