@@ -113,7 +113,8 @@ fn end_to_end(
             frame_cap: 4_000,
         })
         .collect();
-    eval.evaluate(&jobs[..1], &cache, 0.002, None)?; // warm-up
+    // Warm-up: one individual per worker, so every thread's libtorch state is ready.
+    eval.evaluate(&jobs[..threads.min(jobs.len())], &cache, 0.002, None)?;
     let t = Instant::now();
     let res = eval.evaluate(&jobs, &cache, 0.002, None)?;
     let secs = t.elapsed().as_secs_f64();
@@ -272,8 +273,8 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<Row>> {
         verdict(share <= 0.02)
     );
 
-    let (fps2, _) = end_to_end(&opts.game, &cfgs[2], opts.individuals * 2, 2)?;
-    let (fps1, _) = end_to_end(&opts.game, &cfgs[2], opts.individuals * 2, 1)?;
+    let (fps2, _) = end_to_end(&opts.game, &cfgs[2], opts.individuals * 4, 2)?;
+    let (fps1, _) = end_to_end(&opts.game, &cfgs[2], opts.individuals * 4, 1)?;
     println!("scaling, small net: 2 threads {fps2:.0} f/s vs 1 thread {fps1:.0} f/s = {:.2}x (target >= 1.8: {})", fps2 / fps1, verdict(fps2 / fps1 >= 1.8));
     rows.push(Row {
         component: "small end-to-end frames/s (2 threads)".into(),
