@@ -209,14 +209,18 @@ fn sticky_actions_repeat_at_the_configured_rate() {
 
 #[test]
 fn fire_at_reset_only_where_the_game_needs_it() {
-    assert!(env("breakout", AtariSettings::default()).fires_at_reset());
-    assert!(
-        !env("pong", AtariSettings::default()).fires_at_reset()
-            || env("pong", AtariSettings::default()).action_codes()[1] == 1
-    );
-    assert!(!env("montezuma_revenge", AtariSettings::default())
-        .action_codes()
-        .is_empty());
+    // Breakout's second minimal action is FIRE; Skiing's minimal set has no FIRE.
+    let mut breakout = env("breakout", AtariSettings::default());
+    let mut skiing = env("skiing", AtariSettings::default());
+    assert!(breakout.fires_at_reset());
+    assert!(!skiing.fires_at_reset());
+    // The FIRE step shows in the reset's frame count: no-ops plus one 4-frame step.
+    for e in [&mut breakout, &mut skiing] {
+        let mut obs = vec![0f32; e.obs_len()];
+        e.reset(17, &mut obs).unwrap();
+        let fire = if e.fires_at_reset() { 4 } else { 0 };
+        assert_eq!(e.frames(), u64::from(e.last_noops()) + fire, "{}", e.game());
+    }
 }
 
 #[test]
