@@ -271,3 +271,37 @@ fn the_landscape_cache_gives_the_same_result_as_a_fresh_agent() {
         }
     }
 }
+
+#[test]
+fn the_authors_warm_convnet_start_is_reset_per_world_and_changes_play() {
+    use deepga::rc::agents::{CnnStart, WorldResult};
+    use deepga::rc::config::AgentFile;
+    use deepga::rc::robustness::robustness_world;
+    let f = AgentFile::load(std::path::Path::new("configs/rc_task/pre_evolved_dn.json")).unwrap();
+    let kernel = vec![0.15, 0.1, 0.15, 0.1, 0.2, 0.1, 0.15, 0.1, 0.15];
+    let params = |start| AgentParams {
+        sm: SmParams::Cnn {
+            kernel: kernel.clone(),
+        },
+        settings: AgentSettings {
+            cnn_start: start,
+            ..f.agent.settings
+        },
+        ..f.agent.clone()
+    };
+    let mut cold = ModularAgent::new(&params(CnnStart::Zero)).unwrap();
+    let mut warm = ModularAgent::new(&params(CnnStart::Previous)).unwrap();
+    let play = |a: &mut ModularAgent, i: usize| -> WorldResult {
+        let mut w = robustness_world(i);
+        play_world(a, &mut w, 200, None)
+    };
+    let mut differ = 0;
+    for i in 0..40 {
+        let first = play(&mut warm, i);
+        // The same world again, after other worlds: `reset` restores the cold start.
+        let _ = play(&mut warm, i + 1000);
+        assert_eq!(play(&mut warm, i), first, "world {i}");
+        differ += (play(&mut cold, i) != first) as usize;
+    }
+    assert!(differ > 0, "the warm start changes some worlds");
+}

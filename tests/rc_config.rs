@@ -57,12 +57,51 @@ fn out_of_range_values_are_one_line_errors_naming_the_key() {
         ("[ga]\nruns = 0", "ga.runs = 0"),
         ("[world]\nstep_limit = 0", "world.step_limit = 0"),
         ("[robustness]\nworlds = 20000", "robustness.worlds = 20000"),
+        ("[ga]\nconfirm_runs = 1000000", "ga.confirm_runs = 1000000"),
     ];
     for (extra, want) in cases {
         let text = format!("{BASE}{extra}\n");
         let err = parse(&text).expect_err(extra);
         assert!(err.contains(want), "{extra}: {err}");
         assert!(!err.contains('\n'), "one line: {err}");
+    }
+}
+
+#[test]
+fn the_options_beyond_the_spec_default_to_the_spec_and_parse() {
+    use deepga::rc::agents::CnnStart;
+    use deepga::rc::ga::{Crossover, ParentSelection};
+    let c = parse(BASE).unwrap();
+    assert_eq!(c.ga.confirm_runs, 0);
+    assert_eq!(c.ga.crossover, Crossover::SinglePoint);
+    assert_eq!(c.ga.parent_selection, ParentSelection::Population);
+    assert_eq!(c.agent.cnn_start, CnnStart::Zero);
+    assert_eq!(c.world.step_limit, 100, "the spec's default");
+    let authors = BASE.replace(
+        "movement = \"static\"",
+        "movement = \"static\"\ncnn_start = \"previous\"",
+    )
+        + "[ga]\nconfirm_runs = 50\ncrossover = \"reversed\"\nparent_selection = \"top_half\"\n";
+    let c = parse(&authors).unwrap();
+    assert_eq!(c.ga.confirm_runs, 50);
+    assert_eq!(c.ga.crossover, Crossover::Reversed);
+    assert_eq!(c.ga.parent_selection, ParentSelection::TopHalf);
+    assert_eq!(c.agent.cnn_start, CnnStart::Previous);
+    assert_eq!(c.settings().cnn_start, CnnStart::Previous);
+    let err = parse(&format!("{BASE}[ga]\ncrossover = \"uniform\"\n")).unwrap_err();
+    assert!(err.contains("uniform"), "{err}");
+}
+
+#[test]
+fn the_thesis_configs_use_the_authors_step_limit() {
+    for f in [
+        "static_sm.toml",
+        "convnet_sm.toml",
+        "t62_01_object_static_static.toml",
+    ] {
+        let c = ExperimentConfig::load(&Path::new("configs/rc_task").join(f)).unwrap();
+        assert_eq!(c.world.step_limit, 200, "{f}");
+        assert_eq!(c.ga.confirm_runs, 0, "{f}: the spec's stop rule");
     }
 }
 
@@ -93,7 +132,7 @@ fn the_shipped_pre_evolved_dn_is_an_object_dn_genome() {
         f.agent.dn,
         deepga::rc::agents::DnParams::Object { .. }
     ));
-    assert_eq!(f.step_limit, 100);
+    assert_eq!(f.step_limit, 200);
 }
 
 #[test]

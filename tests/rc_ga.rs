@@ -29,7 +29,7 @@ fn run(threads: usize, seed: u64) -> deepga::rc::ga::GaOutcome {
             &ga,
             t.genome_len(),
             seed,
-            |g, s| genome_fitness(&t, g, s, ga.runs, cfg.world.step_limit),
+            |g, s, runs| genome_fitness(&t, g, s, runs, cfg.world.step_limit),
             |_| {},
         )
     })

@@ -184,6 +184,24 @@ pub struct AgentSettings {
     /// Object DN output threshold (0.3). The Pixel DN's act uses
     /// [`crate::rc::dn::PIXEL_ACT_THRESHOLD`] instead.
     pub dn_threshold: f32,
+    /// Where the ConvNet-SM's iteration starts at each landscape.
+    pub cnn_start: CnnStart,
+}
+
+/// Where the ConvNet-SM's 50 iterations start at each landscape.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum CnnStart {
+    /// From `p = 0` *(default, the spec: "p starts at 0", like the Static SM)*.
+    #[default]
+    Zero,
+    /// From the previous landscape's `p`, reset to 0 at the start of each world. The
+    /// authors' code never resets `CNN_output` (`CNN_SM::activate`; its Static SM does
+    /// reset), so its ConvNet-SM runs on from the stale landscape after every step. It
+    /// also carries `p` across the worlds of a run and computes a landscape again after
+    /// each act, which this option does not copy (it would make a world's outcome depend
+    /// on the worlds played before it). With this option the landscape cache is off.
+    Previous,
 }
 
 impl Default for AgentSettings {
@@ -192,6 +210,7 @@ impl Default for AgentSettings {
             iota_scale: 1.0,
             sm_iterations: crate::rc::shunting::DEFAULT_ITERATIONS,
             dn_threshold: crate::rc::dn::DEFAULT_THRESHOLD,
+            cnn_start: CnnStart::Zero,
         }
     }
 }
@@ -381,15 +400,22 @@ impl ModularAgent {
     /// The activity landscape for `state` (cached, see the module doc).
     pub fn landscape(&mut self, world: &World, state: &AgentState) -> &Landscape {
         let key = self.iota_by_kind(world, state);
+        let warm =
+            self.settings.cnn_start == CnnStart::Previous && matches!(self.sm, SmModel::Cnn(_));
         let same = self.cache_valid
+            && !warm
             && key.map(f32::to_bits) == self.cache_key.map(f32::to_bits)
             && self.cache_cells == *world.cells();
         if !same {
             for (g, c) in self.iota.iter_mut().zip(world.cells()) {
                 *g = key[c.index()];
             }
-            self.landscape
-                .compute(&self.iota, &self.sm, self.settings.sm_iterations);
+            let iters = self.settings.sm_iterations;
+            if warm && self.cache_valid {
+                self.landscape.iterate(&self.iota, &self.sm, iters);
+            } else {
+                self.landscape.compute(&self.iota, &self.sm, iters);
+            }
             self.cache_cells = *world.cells();
             self.cache_key = key;
             self.cache_valid = true;

@@ -30,6 +30,25 @@ pub enum PictureKind {
     Growth,
 }
 
+/// Command-line overrides of an experiment config (applied before validation, and
+/// recorded in the run's `config.toml`).
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct Overrides {
+    /// Genome file for the modules that are not evolved (overrides agent.pre_evolved).
+    #[arg(long)]
+    pub pre_evolved: Option<PathBuf>,
+    /// Override ga.max_generations.
+    #[arg(long)]
+    pub max_generations: Option<u32>,
+    /// Override ga.confirm_runs (0 = the spec's stop rule; N = a DN at the target must
+    /// also reach it over N further runs).
+    #[arg(long)]
+    pub confirm_runs: Option<usize>,
+    /// Override world.step_limit.
+    #[arg(long)]
+    pub step_limit: Option<u32>,
+}
+
 /// RC Task commands.
 #[derive(Debug, clap::Subcommand)]
 pub enum RcCommand {
@@ -43,12 +62,8 @@ pub enum RcCommand {
         /// Output folder (default results/rc/<name>/seed_<seed>); must not exist.
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Genome file for the modules that are not evolved (overrides agent.pre_evolved).
-        #[arg(long)]
-        pre_evolved: Option<PathBuf>,
-        /// Override ga.max_generations.
-        #[arg(long)]
-        max_generations: Option<u32>,
+        #[command(flatten)]
+        overrides: Overrides,
     },
     /// Repeat CONFIG over R seeds (seed, seed+1, ...) and write Table 5.1 and the
     /// robustness distribution.
@@ -64,12 +79,8 @@ pub enum RcCommand {
         /// Output folder (default results/rc/<name>/experiment_<R>x_from_<seed>).
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Genome file for the modules that are not evolved (overrides agent.pre_evolved).
-        #[arg(long)]
-        pre_evolved: Option<PathBuf>,
-        /// Override ga.max_generations.
-        #[arg(long)]
-        max_generations: Option<u32>,
+        #[command(flatten)]
+        overrides: Overrides,
     },
     /// Run the Robustness Test (10,000 fixed worlds at width 3) on a genome file.
     Robustness {
@@ -141,17 +152,15 @@ pub fn run(cmd: RcCommand) -> Result<()> {
             config,
             seed,
             out,
-            pre_evolved,
-            max_generations,
-        } => cmd_evolve(&config, seed, out, pre_evolved, max_generations),
+            overrides,
+        } => cmd_evolve(&config, seed, out, overrides),
         RcCommand::Experiment {
             config,
             seeds,
             seed,
             out,
-            pre_evolved,
-            max_generations,
-        } => cmd_experiment(&config, seeds, seed, out, pre_evolved, max_generations),
+            overrides,
+        } => cmd_experiment(&config, seeds, seed, out, overrides),
         RcCommand::Robustness {
             genome,
             worlds,
@@ -209,17 +218,19 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     std::fs::rename(&tmp, path).with_context(|| format!("cannot rename to {}", path.display()))
 }
 
-fn load_config(
-    path: &Path,
-    pre_evolved: Option<PathBuf>,
-    max_generations: Option<u32>,
-) -> Result<ExperimentConfig> {
+fn load_config(path: &Path, o: Overrides) -> Result<ExperimentConfig> {
     let mut cfg = ExperimentConfig::load(path)?;
-    if let Some(p) = pre_evolved {
+    if let Some(p) = o.pre_evolved {
         cfg.agent.pre_evolved = Some(std::fs::canonicalize(&p).unwrap_or(p));
     }
-    if let Some(g) = max_generations {
+    if let Some(g) = o.max_generations {
         cfg.ga.max_generations = g;
+    }
+    if let Some(c) = o.confirm_runs {
+        cfg.ga.confirm_runs = c;
+    }
+    if let Some(l) = o.step_limit {
+        cfg.world.step_limit = l;
     }
     cfg.validate()?;
     Ok(cfg)
@@ -290,10 +301,9 @@ fn cmd_evolve(
     config: &Path,
     seed: Option<u64>,
     out: Option<PathBuf>,
-    pre_evolved: Option<PathBuf>,
-    max_generations: Option<u32>,
+    overrides: Overrides,
 ) -> Result<()> {
-    let cfg = load_config(config, pre_evolved, max_generations)?;
+    let cfg = load_config(config, overrides)?;
     let seed = seed.unwrap_or(cfg.seed);
     let dir =
         out.unwrap_or_else(|| PathBuf::from(format!("results/rc/{}/seed_{}", cfg.name, seed)));
@@ -326,6 +336,12 @@ fn cmd_evolve(
         "{} seed {}: solved = {} after {} generations (best fitness {}, {:.1} s)",
         cfg.name, seed, r.ga.solved, r.ga.generations, r.ga.best_fitness, r.ga_seconds
     );
+    if let Some(c) = r.ga.confirm_fitness {
+        println!(
+            "confirmed: fitness {c} over {} further runs",
+            cfg.ga.confirm_runs
+        );
+    }
     print_robustness(&r.robustness, r.robustness_seconds);
     write_evolve_files(&dir, &cfg, &r)?;
     println!("wrote {}", dir.display());
@@ -337,13 +353,12 @@ fn cmd_experiment(
     seeds: usize,
     first: Option<u64>,
     out: Option<PathBuf>,
-    pre_evolved: Option<PathBuf>,
-    max_generations: Option<u32>,
+    overrides: Overrides,
 ) -> Result<()> {
     if seeds == 0 {
         bail!("--seeds 0 is out of range: expected >= 1");
     }
-    let cfg = load_config(config, pre_evolved, max_generations)?;
+    let cfg = load_config(config, overrides)?;
     let first = first.unwrap_or(cfg.seed);
     let dir = out.unwrap_or_else(|| {
         PathBuf::from(format!(

@@ -95,6 +95,10 @@ pub struct AgentConfig {
     /// DN output threshold (0.3).
     #[serde(default = "point_three")]
     pub dn_threshold: f32,
+    /// ConvNet-SM start: `zero` *(default, the spec)* or `previous` (the authors' code,
+    /// see [`crate::rc::agents::CnnStart`]).
+    #[serde(default)]
+    pub cnn_start: crate::rc::agents::CnnStart,
 }
 
 fn one() -> f32 {
@@ -246,6 +250,12 @@ impl ExperimentConfig {
             "0 < target_fitness <= 4",
         )?;
         range("ga.runs", g.runs, (1..=1000).contains(&g.runs), "1..=1000")?;
+        range(
+            "ga.confirm_runs",
+            g.confirm_runs,
+            g.confirm_runs <= 100_000,
+            "0 (off) ..=100000",
+        )?;
         let a = &self.agent;
         range(
             "agent.iota_scale",
@@ -308,6 +318,7 @@ impl ExperimentConfig {
             iota_scale: self.agent.iota_scale,
             sm_iterations: self.agent.sm_iterations,
             dn_threshold: self.agent.dn_threshold,
+            cnn_start: self.agent.cnn_start,
         }
     }
 

@@ -78,13 +78,12 @@ pub fn evolve_agent(
 ) -> Result<EvolveResult, ExperimentError> {
     template.check()?;
     let t0 = std::time::Instant::now();
-    let runs = cfg.ga.runs;
     let limit = cfg.world.step_limit;
     let ga = evolve(
         &cfg.ga,
         template.genome_len(),
         seed,
-        |g, s| genome_fitness(template, g, s, runs, limit),
+        |g, s, runs| genome_fitness(template, g, s, runs, limit),
         on_generation,
     );
     let ga_seconds = t0.elapsed().as_secs_f64();
@@ -241,16 +240,18 @@ impl RobustnessDistribution {
 /// Per-run CSV (one line per seed).
 pub fn runs_csv(results: &[EvolveResult]) -> String {
     let mut s = String::from(
-        "seed,solved,generations,best_fitness,ga_seconds,robustness_completion,robustness_mean_age,deaths_trap,deaths_water,deaths_age,deaths_stuck\n",
+        "seed,solved,generations,best_fitness,confirm_fitness,ga_seconds,robustness_completion,robustness_mean_age,deaths_trap,deaths_water,deaths_age,deaths_stuck\n",
     );
     for r in results {
         let d = r.robustness.deaths;
         s.push_str(&format!(
-            "{},{},{},{},{:.2},{:.6},{:.3},{},{},{},{}\n",
+            "{},{},{},{},{},{:.2},{:.6},{:.3},{},{},{},{}\n",
             r.seed,
             r.ga.solved,
             r.ga.generations,
             r.ga.best_fitness,
+            r.ga.confirm_fitness
+                .map_or(String::new(), |c| c.to_string()),
             r.ga_seconds,
             r.robustness.completion,
             r.robustness.mean_age,
@@ -265,11 +266,16 @@ pub fn runs_csv(results: &[EvolveResult]) -> String {
 
 /// A GA history as CSV.
 pub fn history_csv(history: &[GenerationStats]) -> String {
-    let mut s = String::from("generation,best,mean,best_index\n");
+    let mut s = String::from("generation,best,mean,best_index,confirmed,confirm_best\n");
     for h in history {
         s.push_str(&format!(
-            "{},{},{:.4},{}\n",
-            h.generation, h.best, h.mean, h.best_index
+            "{},{},{:.4},{},{},{}\n",
+            h.generation,
+            h.best,
+            h.mean,
+            h.best_index,
+            h.confirmed,
+            h.confirm_best.map_or(String::new(), |c| c.to_string())
         ));
     }
     s

@@ -6,7 +6,15 @@
 //!    index, so the run does not depend on the thread count or on completion order;
 //!    a NaN fitness counts as the worst possible;
 //! 2. if the best fitness reaches `target_fitness` (4.0) or `generation ==
-//!    max_generations`, stop;
+//!    max_generations`, stop. With `confirm_runs > 0` *(an option in neither the spec
+//!    nor the authors' code; default 0 = off)* reaching the target is not enough: the
+//!    individuals at the target (at most the elite count, best ranked first) are each
+//!    re-evaluated on `confirm_runs` new runs (seed `derive_seed(seed, [CONFIRM,
+//!    generation, index])`), and the run stops with the first of them whose
+//!    confirmation fitness also reaches the target; if none does, evolution goes on
+//!    (selection still uses the training fitness). This is the deep GA's elite
+//!    re-evaluation applied to the stopping rule: a 10-run fitness of 4.0 lets through
+//!    DNs that fail in situations the 40 training worlds did not show;
 //! 3. the best `floor(population * elite_fraction)` (10 %) are copied unchanged (ranked
 //!    by fitness, then by lower index), the rest are children of two parents drawn
 //!    uniformly at random from the whole population *(default, the spec)* (or from
@@ -32,7 +40,9 @@
 //! `mate` draws them from the better half, `random(GA_POPSIZE / 2)`, kept as the option
 //! [`ParentSelection::TopHalf`]) and on the crossover itself (the authors' `mate`
 //! builds the child's genes in reverse order, which the spec's single-point crossover
-//! does not).
+//! does not; kept as the option [`Crossover::Reversed`]). `parent_selection =
+//! "top_half"`, `crossover = "reversed"` and `mutation_probability = 1.0` together give
+//! the authors' GA.
 
 use rand::{RngExt, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
@@ -45,6 +55,7 @@ use crate::rc::world::derive_seed;
 const INIT: u64 = 1;
 const EVAL: u64 = 2;
 const BREED: u64 = 3;
+const CONFIRM: u64 = 4;
 
 /// Standard deviation of the initial genes (clipped to [-1, 1]): the authors' code
 /// (`init_population`), the spec being silent.
@@ -66,6 +77,20 @@ pub enum ParentSelection {
     TopHalf,
     /// Uniform over the elite.
     Elite,
+}
+
+/// How a child's genes are assembled from its two parents.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Crossover {
+    /// The first `cut` genes from one parent, the rest from the other *(default, the
+    /// spec's single-point crossover)*.
+    #[default]
+    SinglePoint,
+    /// The same child with its genes in reverse order, as the authors' `mate` writes it
+    /// (`for g = tsize - 1 .. 0: push_back(...)`). For the ConvNet-SM this rotates the
+    /// kernel by 180 degrees in every child; for a DN it moves weights between layers.
+    Reversed,
 }
 
 /// GA settings (validated by the experiment config).
@@ -91,6 +116,11 @@ pub struct GaSettings {
     pub runs: usize,
     /// Parent pool.
     pub parent_selection: ParentSelection,
+    /// Crossover.
+    pub crossover: Crossover,
+    /// Runs of the confirmation before the GA stops (0 = off, the spec: the first
+    /// individual at the target stops the run). See the module documentation.
+    pub confirm_runs: usize,
 }
 
 impl Default for GaSettings {
@@ -104,6 +134,8 @@ impl Default for GaSettings {
             target_fitness: 4.0,
             runs: 10,
             parent_selection: ParentSelection::Population,
+            crossover: Crossover::SinglePoint,
+            confirm_runs: 0,
         }
     }
 }
@@ -125,6 +157,12 @@ pub struct GenerationStats {
     pub best: f64,
     pub mean: f64,
     pub best_index: usize,
+    /// With `confirm_runs > 0`: individuals re-evaluated this generation (0 if none
+    /// reached the target) and the best confirmation fitness among them.
+    #[serde(default)]
+    pub confirmed: usize,
+    #[serde(default)]
+    pub confirm_best: Option<f64>,
 }
 
 /// Result of a GA run.
@@ -134,6 +172,9 @@ pub struct GaOutcome {
     /// Generations evaluated (the generation that solved it, if solved).
     pub generations: u32,
     pub best_fitness: f64,
+    /// The returned genome's confirmation fitness (`confirm_runs > 0` and solved).
+    #[serde(default)]
+    pub confirm_fitness: Option<f64>,
     pub best_genome: Vec<f32>,
     pub history: Vec<GenerationStats>,
 }
@@ -173,8 +214,21 @@ fn parent_pool<'a>(order: &'a [usize], settings: &GaSettings) -> &'a [usize] {
     }
 }
 
-/// Runs the GA over genomes of `genome_len` genes; `fitness(genome, eval_seed)` must be
-/// a pure function. `on_generation` sees every generation's statistics.
+/// The child of `a` and `b`: `a[..cut]` then `b[cut..]`, reversed under
+/// [`Crossover::Reversed`].
+fn cross(a: &[f32], b: &[f32], cut: usize, crossover: Crossover) -> Vec<f32> {
+    let mut c = a[..cut].to_vec();
+    c.extend_from_slice(&b[cut..]);
+    if crossover == Crossover::Reversed {
+        c.reverse();
+    }
+    c
+}
+
+/// Runs the GA over genomes of `genome_len` genes; `fitness(genome, eval_seed, runs)`
+/// must be a pure function (`runs` is `settings.runs` for the training fitness and
+/// `settings.confirm_runs` for a confirmation). `on_generation` sees every generation's
+/// statistics.
 pub fn evolve<F, G>(
     settings: &GaSettings,
     genome_len: usize,
@@ -183,7 +237,7 @@ pub fn evolve<F, G>(
     mut on_generation: G,
 ) -> GaOutcome
 where
-    F: Fn(&[f32], u64) -> f64 + Sync,
+    F: Fn(&[f32], u64, usize) -> f64 + Sync,
     G: FnMut(&GenerationStats),
 {
     let n = settings.population.max(1);
@@ -196,25 +250,61 @@ where
         let fit: Vec<f64> = pop
             .par_iter()
             .enumerate()
-            .map(|(i, g)| fitness(g, derive_seed(seed, &[EVAL, generation as u64, i as u64])))
+            .map(|(i, g)| {
+                let s = derive_seed(seed, &[EVAL, generation as u64, i as u64]);
+                fitness(g, s, settings.runs)
+            })
             .collect();
         let mut order: Vec<usize> = (0..n).collect();
         order.sort_by(|&a, &b| key(fit[b]).total_cmp(&key(fit[a])).then(a.cmp(&b)));
-        let best_index = order[0];
+        let at_target = |i: usize| key(fit[i]) >= settings.target_fitness;
+        // The individual that stops the run, with its confirmation fitness.
+        let mut stop: Option<(usize, Option<f64>)> = None;
+        let mut confirmed = 0;
+        let mut confirm_best = None;
+        if at_target(order[0]) {
+            if settings.confirm_runs == 0 {
+                stop = Some((order[0], None));
+            } else {
+                let candidates: Vec<usize> = order
+                    .iter()
+                    .copied()
+                    .take(settings.elite_count())
+                    .take_while(|&i| at_target(i))
+                    .collect();
+                let conf: Vec<f64> = candidates
+                    .par_iter()
+                    .map(|&i| {
+                        let s = derive_seed(seed, &[CONFIRM, generation as u64, i as u64]);
+                        fitness(&pop[i], s, settings.confirm_runs)
+                    })
+                    .collect();
+                confirmed = candidates.len();
+                confirm_best = conf.iter().copied().map(key).reduce(f64::max);
+                stop = candidates
+                    .iter()
+                    .zip(&conf)
+                    .find(|(_, &c)| key(c) >= settings.target_fitness)
+                    .map(|(&i, &c)| (i, Some(c)));
+            }
+        }
+        let best_index = stop.map_or(order[0], |(i, _)| i);
         let stats = GenerationStats {
             generation,
-            best: fit[best_index],
+            best: fit[order[0]],
             mean: fit.iter().sum::<f64>() / n as f64,
             best_index,
+            confirmed,
+            confirm_best,
         };
         on_generation(&stats);
         history.push(stats);
-        let solved = key(fit[best_index]) >= settings.target_fitness;
-        if solved || generation >= settings.max_generations {
+        if stop.is_some() || generation >= settings.max_generations {
             return GaOutcome {
-                solved,
+                solved: stop.is_some(),
                 generations: generation,
                 best_fitness: fit[best_index],
+                confirm_fitness: stop.and_then(|(_, c)| c),
                 best_genome: pop[best_index].clone(),
                 history,
             };
@@ -231,9 +321,7 @@ where
             // `spos = random(tsize)` allows.
             let mut child = if genome_len >= 1 {
                 let cut = rng.random_range(1..=genome_len);
-                let mut c = a[..cut].to_vec();
-                c.extend_from_slice(&b[cut..]);
-                c
+                cross(a, b, cut, settings.crossover)
             } else {
                 a.clone()
             };
@@ -272,7 +360,7 @@ mod tests {
             &s,
             4,
             7,
-            |g, _| 4.0 - g.iter().map(|v| (v - 0.5).abs() as f64).sum::<f64>(),
+            |g, _, _| 4.0 - g.iter().map(|v| (v - 0.5).abs() as f64).sum::<f64>(),
             |_| {},
         );
         assert!(out.solved, "best {}", out.best_fitness);
@@ -292,12 +380,82 @@ mod tests {
             &s,
             3,
             1,
-            |g, _| if g[0] > 0.0 { f64::NAN } else { 1.0 },
+            |g, _, _| if g[0] > 0.0 { f64::NAN } else { 1.0 },
             |_| {},
         );
         assert!(!out.solved);
         assert_eq!(out.generations, 3);
         assert_eq!(out.best_fitness, 1.0);
+    }
+
+    #[test]
+    fn confirmation_keeps_the_run_going_until_a_candidate_confirms() {
+        // Training fitness: 4 for every genome; confirmation fitness: 4 only for genomes
+        // whose first gene is above 0.9, which the initial population rarely holds.
+        let s = GaSettings {
+            population: 20,
+            max_generations: 500,
+            mutation_probability: 1.0,
+            mutation_std: 0.5,
+            confirm_runs: 7,
+            ..GaSettings::default()
+        };
+        let seen = std::sync::Mutex::new(Vec::new());
+        let out = evolve(
+            &s,
+            2,
+            5,
+            |g, _, runs| {
+                if runs == 7 {
+                    seen.lock().unwrap().push(g[0]);
+                    if g[0] > 0.9 {
+                        4.0
+                    } else {
+                        3.0
+                    }
+                } else {
+                    assert_eq!(runs, s.runs);
+                    4.0
+                }
+            },
+            |_| {},
+        );
+        assert!(out.solved);
+        assert!(out.best_genome[0] > 0.9);
+        assert_eq!(out.confirm_fitness, Some(4.0));
+        let last = out.history.last().unwrap();
+        assert!(last.confirmed >= 1 && last.confirmed <= s.elite_count());
+        assert_eq!(last.confirm_best, Some(4.0));
+        // Every generation confirmed its (at most elite-count) candidates.
+        assert!(out.history.iter().all(|h| h.confirmed == 2));
+        assert!(seen.lock().unwrap().len() >= out.history.len());
+        // Off: the first generation stops.
+        let off = evolve(
+            &GaSettings {
+                confirm_runs: 0,
+                ..s
+            },
+            2,
+            5,
+            |_, _, _| 4.0,
+            |_| {},
+        );
+        assert_eq!(off.generations, 1);
+        assert_eq!(off.confirm_fitness, None);
+    }
+
+    #[test]
+    fn crossover_is_single_point_or_reversed() {
+        let a = [1.0, 2.0, 3.0, 4.0];
+        let b = [5.0, 6.0, 7.0, 8.0];
+        assert_eq!(
+            cross(&a, &b, 1, Crossover::SinglePoint),
+            [1.0, 6.0, 7.0, 8.0]
+        );
+        assert_eq!(cross(&a, &b, 4, Crossover::SinglePoint), a);
+        // The authors' `mate` with spos = cut - 1: genes g > spos from i1 (here b),
+        // g <= spos from i2 (here a), pushed from g = len - 1 down to 0.
+        assert_eq!(cross(&a, &b, 1, Crossover::Reversed), [8.0, 7.0, 6.0, 1.0]);
     }
 
     #[test]

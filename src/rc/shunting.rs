@@ -106,8 +106,15 @@ impl Landscape {
 
     /// Runs `iterations` synchronous updates of `model` from zero on the iota grid.
     pub fn compute(&mut self, iota: &[f32; CELLS], model: &SmModel, iterations: u32) {
-        let (h, pin) = model.kernel_and_pin();
         self.values = [0.0; CELLS];
+        self.iterate(iota, model, iterations);
+    }
+
+    /// Runs `iterations` synchronous updates of `model` from the current activities
+    /// (the previous landscape) instead of from zero: the ConvNet-SM of the authors'
+    /// code, whose `CNN_output` is never reset (see [`crate::rc::agents::CnnStart`]).
+    pub fn iterate(&mut self, iota: &[f32; CELLS], model: &SmModel, iterations: u32) {
+        let (h, pin) = model.kernel_and_pin();
         self.padded = [0.0; P * P];
         let mut largest = 0.0f32;
         for _ in 0..iterations {
@@ -195,6 +202,25 @@ mod tests {
         assert_eq!(l.get(11, 10), 0.0);
         assert_eq!(l.get(10, 11), 0.0);
         assert_eq!(transpose3(&transpose3(&h)), h);
+    }
+
+    #[test]
+    fn iterate_continues_from_the_previous_landscape() {
+        let mut iota = [0.0; CELLS];
+        iota[3 * SIZE + 3] = 1.0;
+        let h = [0.1, 0.2, 0.1, 0.2, 0.3, 0.2, 0.1, 0.2, 0.1];
+        let mut a = Landscape::new();
+        a.compute(&iota, &SmModel::Cnn(h), 7);
+        a.iterate(&iota, &SmModel::Cnn(h), 5);
+        let mut b = Landscape::new();
+        b.compute(&iota, &SmModel::Cnn(h), 12);
+        assert_eq!(a.values(), b.values());
+        // From a stale landscape the result differs from a fresh one.
+        let mut moved = [0.0; CELLS];
+        moved[15 * SIZE + 15] = 1.0;
+        a.iterate(&moved, &SmModel::Cnn(h), 5);
+        b.compute(&moved, &SmModel::Cnn(h), 5);
+        assert!(a.get(3, 3) > 0.0 && b.get(3, 3) == 0.0);
     }
 
     #[test]
