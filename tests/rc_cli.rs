@@ -36,6 +36,18 @@ fn robustness_and_picture_commands_run_on_the_shipped_genome() {
     let text = std::fs::read_to_string(d.join("robustness.json")).unwrap();
     let r: deepga::rc::robustness::RobustnessReport = serde_json::from_str(&text).unwrap();
     assert_eq!(r.worlds, 200);
+    let csv = std::fs::read_to_string(d.join("worlds.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    assert_eq!(rows.len(), 200);
+    assert!(rows[0].starts_with(&format!(
+        "0,{},",
+        deepga::rc::robustness::robustness_world_seed(0)
+    )));
+    let done = rows
+        .iter()
+        .filter(|l| l.split(',').nth(2) == Some("true"))
+        .count();
+    assert_eq!(done as u64, r.completed);
     assert!(
         r.completion > 0.9,
         "the shipped DN crosses width-3 rivers: {}",

@@ -14,8 +14,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use crate::rc::agents::{play_world, ModularAgent, WorldResult};
 use crate::rc::config::{AgentFile, ExperimentConfig};
 use crate::rc::experiment::{
-    evolve_agent, history_csv, robustness_of, runs_csv, EvolveResult, RobustnessDistribution,
-    Table51,
+    evolve_agent, history_csv, robustness_worlds_of, runs_csv, EvolveResult,
+    RobustnessDistribution, Table51,
 };
 use crate::rc::render::{growth_picture, landscape_picture, save_png};
 use crate::rc::robustness::{robustness_world, RobustnessReport};
@@ -92,7 +92,8 @@ pub enum RcCommand {
         /// Step limit (default: the genome file's).
         #[arg(long)]
         step_limit: Option<u32>,
-        /// Also write robustness.json into this new folder.
+        /// Also write robustness.json and worlds.csv (one row per world) into this new
+        /// folder.
         #[arg(long)]
         out: Option<PathBuf>,
     },
@@ -464,16 +465,21 @@ fn cmd_robustness(
     let pb = bar(worlds as u64, "robustness");
     let done = AtomicU64::new(0);
     let t0 = std::time::Instant::now();
-    let r = robustness_of(&file.agent, worlds, limit, |n| {
+    let results = robustness_worlds_of(&file.agent, worlds, limit, |n| {
         let d = done.fetch_add(n, Ordering::Relaxed) + n;
         pb.set_position(d);
     })?;
+    let r = RobustnessReport::from_results(&results, limit);
     pb.finish_and_clear();
     print_robustness(&r, t0.elapsed().as_secs_f64());
     if let Some(dir) = out {
         write_atomic(
             &dir.join("robustness.json"),
             serde_json::to_string_pretty(&r)?.as_bytes(),
+        )?;
+        write_atomic(
+            &dir.join("worlds.csv"),
+            crate::rc::robustness::worlds_csv(&results).as_bytes(),
         )?;
         println!("wrote {}", dir.display());
     }

@@ -9,10 +9,12 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::rc::agents::{fitness, AgentParams, AgentTemplate, ModularAgent, TemplateError};
+use crate::rc::agents::{
+    fitness, AgentParams, AgentTemplate, ModularAgent, TemplateError, WorldResult,
+};
 use crate::rc::config::ExperimentConfig;
 use crate::rc::ga::{evolve, GaOutcome, GenerationStats};
-use crate::rc::robustness::{run_robustness, RobustnessReport};
+use crate::rc::robustness::{play_robustness_worlds, RobustnessReport};
 
 /// Errors of an experiment.
 #[derive(Debug, thiserror::Error)]
@@ -59,8 +61,19 @@ pub fn robustness_of(
     step_limit: u32,
     progress: impl Fn(u64) + Sync,
 ) -> Result<RobustnessReport, ExperimentError> {
+    let results = robustness_worlds_of(params, worlds, step_limit, progress)?;
+    Ok(RobustnessReport::from_results(&results, step_limit))
+}
+
+/// The per-world results of [`robustness_of`], by world index.
+pub fn robustness_worlds_of(
+    params: &AgentParams,
+    worlds: usize,
+    step_limit: u32,
+    progress: impl Fn(u64) + Sync,
+) -> Result<Vec<WorldResult>, ExperimentError> {
     let proto = ModularAgent::new(params)?;
-    Ok(run_robustness(
+    Ok(play_robustness_worlds(
         || proto.clone(),
         worlds,
         step_limit,

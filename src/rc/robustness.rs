@@ -108,6 +108,39 @@ where
     F: Fn() -> A + Sync,
     P: Fn(u64) + Sync,
 {
+    let results = play_robustness_worlds(make_agent, worlds, step_limit, progress);
+    RobustnessReport::from_results(&results, step_limit)
+}
+
+/// Per-world results as CSV: `world,seed,completed,death,age` (death empty when
+/// completed), one row per world in index order.
+pub fn worlds_csv(results: &[WorldResult]) -> String {
+    let mut s = String::from("world,seed,completed,death,age\n");
+    for (i, r) in results.iter().enumerate() {
+        let (done, death, age) = match *r {
+            WorldResult::Completed { age } => (true, String::new(), age),
+            WorldResult::Failed { death, age } => (false, format!("{death:?}").to_lowercase(), age),
+        };
+        s.push_str(&format!(
+            "{i},{},{done},{death},{age}\n",
+            robustness_world_seed(i)
+        ));
+    }
+    s
+}
+
+/// The per-world results of [`run_robustness`], by world index.
+pub fn play_robustness_worlds<A, F, P>(
+    make_agent: F,
+    worlds: usize,
+    step_limit: u32,
+    progress: P,
+) -> Vec<WorldResult>
+where
+    A: RcAgent,
+    F: Fn() -> A + Sync,
+    P: Fn(u64) + Sync,
+{
     const CHUNK: usize = 100;
     let chunks: Vec<Vec<WorldResult>> = (0..worlds.div_ceil(CHUNK))
         .into_par_iter()
@@ -125,8 +158,7 @@ where
             out
         })
         .collect();
-    let results: Vec<WorldResult> = chunks.into_iter().flatten().collect();
-    RobustnessReport::from_results(&results, step_limit)
+    chunks.into_iter().flatten().collect()
 }
 
 #[cfg(test)]
