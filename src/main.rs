@@ -325,15 +325,7 @@ fn run() -> Result<ExitCode> {
             let (file, params) = EliteFile::load(&elite)?;
             let t = std::time::Instant::now();
             let r = deepga::score::elite_robustness(&file, &params, worlds)?;
-            println!(
-                "Robustness Test: {} / {} worlds completed ({:.2} %), mean age {:.2}; deaths: {:?} ({:.1} s)",
-                r.completed,
-                r.worlds,
-                100.0 * r.completion,
-                r.mean_age,
-                r.deaths,
-                t.elapsed().as_secs_f64()
-            );
+            deepga::rc::cli::print_robustness(&r, t.elapsed().as_secs_f64());
         }
         Cmd::Table {
             results,

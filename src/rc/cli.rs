@@ -283,7 +283,8 @@ fn write_evolve_files(dir: &Path, cfg: &ExperimentConfig, r: &EvolveResult) -> R
     Ok(())
 }
 
-fn print_robustness(r: &RobustnessReport, seconds: f64) {
+/// Prints a Robustness-Test report on one line.
+pub fn print_robustness(r: &RobustnessReport, seconds: f64) {
     println!(
         "robustness: {}/{} completed ({:.2} %), mean age {:.2}, deaths trap {} water {} age {} stuck {} ({:.2} s)",
         r.completed,
