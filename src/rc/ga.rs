@@ -390,58 +390,56 @@ mod tests {
 
     #[test]
     fn confirmation_keeps_the_run_going_until_a_candidate_confirms() {
-        // Training fitness: 4 for every genome; confirmation fitness: 4 only for genomes
-        // whose first gene is above 0.9, which the initial population rarely holds.
+        // Training fitness: 4 on a third of the evaluation seeds, whatever the genome, so
+        // every generation has different individuals at the target. Confirmation: 4 only
+        // for genomes whose first gene is above 0.9, which few initial genomes hold.
         let s = GaSettings {
             population: 20,
-            max_generations: 500,
+            max_generations: 2000,
             mutation_probability: 1.0,
             mutation_std: 0.5,
             confirm_runs: 7,
             ..GaSettings::default()
         };
-        let seen = std::sync::Mutex::new(Vec::new());
-        let out = evolve(
-            &s,
-            2,
-            5,
-            |g, _, runs| {
-                if runs == 7 {
-                    seen.lock().unwrap().push(g[0]);
-                    if g[0] > 0.9 {
-                        4.0
-                    } else {
-                        3.0
-                    }
-                } else {
-                    assert_eq!(runs, s.runs);
+        let fit = |g: &[f32], seed: u64, runs: usize| {
+            if runs == 7 {
+                if g[0] > 0.9 {
                     4.0
+                } else {
+                    3.0
                 }
-            },
-            |_| {},
-        );
+            } else {
+                assert_eq!(runs, s.runs);
+                if seed % 3 == 0 {
+                    4.0
+                } else {
+                    3.0
+                }
+            }
+        };
+        let out = evolve(&s, 2, 8, fit, |_| {});
         assert!(out.solved);
+        assert!(out.generations > 1, "the first candidates do not confirm");
         assert!(out.best_genome[0] > 0.9);
         assert_eq!(out.confirm_fitness, Some(4.0));
-        let last = out.history.last().unwrap();
+        let (last, before) = out.history.split_last().unwrap();
         assert!(last.confirmed >= 1 && last.confirmed <= s.elite_count());
         assert_eq!(last.confirm_best, Some(4.0));
-        // Every generation confirmed its (at most elite-count) candidates.
-        assert!(out.history.iter().all(|h| h.confirmed == 2));
-        assert!(seen.lock().unwrap().len() >= out.history.len());
-        // Off: the first generation stops.
-        let off = evolve(
-            &GaSettings {
-                confirm_runs: 0,
-                ..s
-            },
-            2,
-            5,
-            |_, _, _| 4.0,
-            |_| {},
-        );
-        assert_eq!(off.generations, 1);
-        assert_eq!(off.confirm_fitness, None);
+        // Before the last generation, no candidate confirmed.
+        assert!(before
+            .iter()
+            .all(|h| h.confirm_best.is_none_or(|c| c < 4.0)));
+        assert!(before.iter().any(|h| h.confirmed > 0));
+        // Off: the first generation with an individual at the target stops.
+        let off = GaSettings {
+            confirm_runs: 0,
+            ..s
+        };
+        let o = evolve(&off, 2, 5, fit, |_| {});
+        assert_eq!(o.generations, 1);
+        assert_eq!(o.confirm_fitness, None);
+        // Same seed, same run.
+        assert_eq!(evolve(&s, 2, 8, fit, |_| {}), out);
     }
 
     #[test]
