@@ -410,7 +410,7 @@ mod tests {
                 }
             } else {
                 assert_eq!(runs, s.runs);
-                if seed % 3 == 0 {
+                if seed.is_multiple_of(3) {
                     4.0
                 } else {
                     3.0
