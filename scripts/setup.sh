@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Installs everything deepga needs, idempotently; a second run takes seconds.
 #   - Debian cmake (to build the ALE C++ library)
+#   - Debian redis-server (distributed evaluation over Redis Streams: its tests
+#     and scripts/redis-local.sh start private servers on loopback)
 #   - a Python venv with scikit-build-core (to fetch the ale-py sdist quickly)
 #   - PyPI torch==2.13.0 (--no-deps) for libtorch, used by tch 0.26
 #   - the ale-py==0.12.1 sdist: ALE C++ sources and ROMs
@@ -26,6 +28,8 @@ command -v pkg-config >/dev/null 2>&1 || need_apt+=(pkg-config)
 # Charts (plotters' ttf backend) need fontconfig and freetype headers, and a font.
 pkg-config --exists fontconfig freetype2 2>/dev/null || need_apt+=(libfontconfig1-dev libfreetype-dev)
 [ -d /usr/share/fonts/truetype/dejavu ] || need_apt+=(fonts-dejavu-core)
+# Distributed evaluation (deepga worker --redis) and its tests need redis-server (7.x; brings redis-cli).
+command -v redis-server >/dev/null 2>&1 || need_apt+=(redis-server)
 if [ ${#need_apt[@]} -gt 0 ]; then
   log "installing Debian packages: ${need_apt[*]}"
   command -v apt-get >/dev/null 2>&1 || die "apt-get not found: install ${need_apt[*]} by hand"

@@ -5,9 +5,14 @@
 //! default (`configs/default.toml`) is a short Frostbite run that finishes in minutes;
 //! `configs/chapter7/` holds the thesis' settings.
 use crate::atari::AtariSettings;
-use crate::net::NetConfig;
+use crate::nn::NetConfig;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
+
+/// Episodes played in lockstep by default. Measured here (one thread, 16 episodes of
+/// Frostbite): 1.48x the one-at-a-time rate for the Large net at 8 lanes, against 1.35x
+/// at 4 and 1.40x at 16, where the lanes' emulators no longer fit in the L2 cache.
+pub const DEFAULT_LOCKSTEP: usize = 8;
 
 /// The embedded default configuration.
 pub const DEFAULT_CONFIG: &str = include_str!("../configs/default.toml");
@@ -76,7 +81,7 @@ impl EnvConfig {
     /// Short name of the task, for run folders and elite files.
     pub fn name(&self) -> String {
         match self {
-            EnvConfig::Atari(a) => crate::games::parse_game(&a.game)
+            EnvConfig::Atari(a) => crate::atari::games::parse_game(&a.game)
                 .map(|g| g.rom)
                 .unwrap_or_else(|_| a.game.clone()),
             EnvConfig::RcPixel(p) => match p.colour {
@@ -173,7 +178,7 @@ pub struct GaConfig {
 }
 
 fn d_lockstep() -> usize {
-    crate::eval::DEFAULT_LOCKSTEP
+    DEFAULT_LOCKSTEP
 }
 fn d_cands() -> usize {
     10
@@ -276,7 +281,7 @@ impl Config {
         }
         match &self.env {
             EnvConfig::Atari(a) => {
-                crate::games::parse_game(&a.game).map_err(|e| e.to_string())?;
+                crate::atari::games::parse_game(&a.game).map_err(|e| e.to_string())?;
                 if !(0.0..1.0).contains(&a.sticky) {
                     return Err(format!("env.sticky = {} must be in [0, 1)", a.sticky));
                 }
@@ -304,13 +309,7 @@ impl Config {
 
     /// A stable hash of the resolved configuration.
     pub fn hash(&self) -> String {
-        let text = self.to_toml();
-        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-        for b in text.bytes() {
-            h ^= u64::from(b);
-            h = h.wrapping_mul(0x0000_0100_0000_01b3);
-        }
-        format!("{h:016x}")
+        format!("{:016x}", crate::seed::fnv1a(self.to_toml().as_bytes()))
     }
 }
 
@@ -360,7 +359,7 @@ mod tests {
         )
         .unwrap();
         assert_eq!(c2.ga.population, 17);
-        assert_eq!(c2.net.arch, crate::net::Arch::Large);
+        assert_eq!(c2.net.arch, crate::nn::Arch::Large);
     }
 
     #[test]

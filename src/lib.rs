@@ -1,27 +1,31 @@
 //! deepga: deep neuroevolution (the deep GA of Such et al. 2017) on Atari and the River
 //! Crossing Task, with the recurrent convolution layer of Jolley's thesis, chapter 7.
 //!
-//! Layers, bottom up: [`ale`] (FFI to the Arcade Learning Environment) and [`atari`]
-//! (the preprocessing protocol) implement [`env::Environment`]; [`net`] builds the
-//! libtorch networks over a flat parameter vector whose values [`genome`] derives from
-//! seed chains; [`eval`] plays jobs on worker threads; [`ga`] is the algorithm; [`run`]
-//! owns run folders, logs and checkpoints; [`score`] scores elites.
-pub mod ale;
+//! The crate is in layers; each uses only the ones above it in this list (`docs/`
+//! describes the algorithm and every choice the papers leave open):
+//! - [`seed`] (every seed derivation and hash) and [`output`] (atomic and
+//!   never-overwrite writes, PNG and GIF encoding): no deepga dependency;
+//! - [`environment`] (the task interface), [`atari`] (ALE over FFI, games and ROMs, the
+//!   preprocessing protocol) and [`rc`] (the River Crossing Task: world, pixel
+//!   environment, modular agents and their GA);
+//! - [`nn`] (the libtorch networks over a flat parameter vector; all SIMD kernels in
+//!   `nn::kernels`);
+//! - [`config`] (the typed, validated run configuration);
+//! - [`genome`] (seed chains, recipes, the parameter cache, elite files, export);
+//! - [`eval`] (the `Evaluator` trait, workers and lockstep play, scoring protocols,
+//!   GIFs and activation pictures);
+//! - [`ga`] (the algorithm as ask/tell, the checkpoint, the log schema, run folders);
+//! - [`report`] (tables, learning curves, statistics over run folders).
+//!
+//! The `deepga` binary (`src/cli/`) is the only place that uses `anyhow`.
 pub mod atari;
-pub mod bench;
 pub mod config;
-pub mod elite;
-pub mod env;
+pub mod environment;
 pub mod eval;
-pub mod export;
-pub mod files;
 pub mod ga;
-pub mod games;
-pub mod gemm;
 pub mod genome;
-pub mod media;
-pub mod net;
+pub mod nn;
+pub mod output;
 pub mod rc;
 pub mod report;
-pub mod run;
-pub mod score;
+pub mod seed;

@@ -1,7 +1,7 @@
 //! The Atari environment on real ROMs through the real ALE.
 use deepga::atari::{AtariEnv, AtariSettings, Resizer, OBS_SIDE};
-use deepga::env::Environment;
-use deepga::genome::mix64;
+use deepga::environment::Environment;
+use deepga::seed::mix64;
 
 fn env(game: &str, settings: AtariSettings) -> AtariEnv {
     AtariEnv::new(game, settings).expect("ROMs are installed by scripts/setup.sh")
@@ -32,8 +32,8 @@ fn trace(e: &mut AtariEnv, seed: u64, steps: usize) -> (Vec<u64>, Vec<f64>) {
 #[test]
 fn linked_ale_is_the_expected_version() {
     assert_eq!(
-        deepga::ale::linked_version(),
-        deepga::ale::EXPECTED_ALE_VERSION
+        deepga::atari::ale::linked_version(),
+        deepga::atari::ale::EXPECTED_ALE_VERSION
     );
 }
 

@@ -117,7 +117,7 @@ fn games_lists_the_chapter7_games() {
         .unwrap();
     assert!(out.status.success());
     let text = String::from_utf8_lossy(&out.stdout);
-    for g in deepga::games::CHAPTER7_GAMES {
+    for g in deepga::atari::games::CHAPTER7_GAMES {
         assert!(text.lines().any(|l| l == format!("* {g}")), "{g} marked");
     }
     assert!(text.contains("12 of the 12"));

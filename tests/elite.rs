@@ -1,9 +1,9 @@
 //! Elite files: loading, corruption, export and re-import, evaluation determinism.
 use deepga::config::{EnvConfig, DEFAULT_CONFIG};
-use deepga::elite::{EliteFile, ELITE_FORMAT, ELITE_VERSION};
+use deepga::genome::elite::{EliteFile, ELITE_FORMAT, ELITE_VERSION};
 use deepga::genome::{build_params, param_hash, Genome};
-use deepga::net::{layout, Arch, IoShape, NetConfig, Network};
-use deepga::score::{evaluate, EvalOptions};
+use deepga::nn::{layout, Arch, IoShape, NetConfig, Network};
+use deepga::eval::score::{evaluate, EvalOptions};
 use std::path::PathBuf;
 
 fn tempdir(tag: &str) -> PathBuf {
@@ -76,10 +76,10 @@ fn elite_files_round_trip_and_corruption_is_caught() {
 fn exported_weights_reload_and_give_identical_outputs() {
     let d = tempdir("export");
     let (file, p) = make_elite(true);
-    let (st, js) = deepga::export::export(&file, &p, &d.join("e")).unwrap();
+    let (st, js) = deepga::genome::export::export(&file, &p, &d.join("e")).unwrap();
     assert!(js.is_file());
     let l = layout(&file.net, file.io);
-    let q = deepga::export::import(&st, &l).unwrap();
+    let q = deepga::genome::export::import(&st, &l).unwrap();
     assert_eq!(p, q);
     let mut a = Network::new(&file.net, file.io, 1).unwrap();
     let mut b = Network::new(&file.net, file.io, 1).unwrap();
@@ -91,7 +91,7 @@ fn exported_weights_reload_and_give_identical_outputs() {
     b.forward(1).unwrap();
     assert_eq!(a.outputs(0), b.outputs(0));
     assert!(
-        deepga::export::export(&file, &p, &d.join("e")).is_err(),
+        deepga::genome::export::export(&file, &p, &d.join("e")).is_err(),
         "never overwrites"
     );
 }
@@ -125,10 +125,10 @@ fn evaluation_is_deterministic_across_threads() {
 fn gif_and_activation_pictures_decode_with_the_expected_sizes() {
     let d = tempdir("media");
     let (file, p) = make_elite(true);
-    let (env, _) = deepga::score::protocol_env(&file.env, deepga::score::Protocol::Thesis);
-    let mut w = file.worker(&env, &p, 1).unwrap();
+    let (env, _) = deepga::eval::score::protocol_env(&file.env, deepga::eval::score::Protocol::Thesis);
+    let mut w = deepga::eval::Worker::for_elite(&file, &p, &env, 1, "elite").unwrap();
     let gif = d.join("play.gif");
-    let r = deepga::media::record_gif(&mut w, 3, 400, 2, 50, &gif).unwrap();
+    let r = deepga::eval::media::record_gif(&mut w, 3, 400, 2, 50, &gif).unwrap();
     assert!(r.frames > 1 && r.frames <= 50);
     let dec = gif::DecodeOptions::new();
     let mut reader = dec.read_info(std::fs::File::open(&gif).unwrap()).unwrap();
@@ -139,11 +139,11 @@ fn gif_and_activation_pictures_decode_with_the_expected_sizes() {
     }
     assert_eq!(n, r.frames);
     assert!(
-        deepga::media::record_gif(&mut w, 3, 400, 2, 50, &gif).is_err(),
+        deepga::eval::media::record_gif(&mut w, 3, 400, 2, 50, &gif).is_err(),
         "never overwrites"
     );
 
-    let pics = deepga::media::activation_pictures(&file, &mut w, 1, 20, &d.join("viz")).unwrap();
+    let pics = deepga::eval::media::activation_pictures(&file, &mut w, 1, 20, &d.join("viz")).unwrap();
     let obs = image::open(&pics[0]).unwrap();
     assert!(obs.width() >= 4 * 84 * 3 && obs.height() >= 84 * 3);
     let maps = image::open(&pics[1]).unwrap();

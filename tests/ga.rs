@@ -1,6 +1,7 @@
 //! The deep GA end to end on a real game: determinism and exact resume.
 use deepga::config::{Config, DEFAULT_CONFIG};
-use deepga::run::{train, RunOptions, LOG_CSV};
+use deepga::ga::log::LOG_CSV;
+use deepga::ga::run::{train, RunOptions};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -197,7 +198,7 @@ fn resume_of_a_folder_without_checkpoint_is_a_clear_error() {
 #[test]
 fn chapter7_configs_hold_the_spec_values() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/chapter7");
-    for g in deepga::games::CHAPTER7_GAMES {
+    for g in deepga::atari::games::CHAPTER7_GAMES {
         for (v, rec) in [("standard", false), ("recurrent", true)] {
             let c = Config::load(&dir.join(format!("{g}-{v}.toml")), &[]).unwrap();
             assert_eq!(
@@ -206,7 +207,7 @@ fn chapter7_configs_hold_the_spec_values() {
             );
             assert_eq!((c.ga.elite_candidates, c.ga.validation_episodes), (10, 30));
             assert_eq!(c.ga.frame_budget, 4_000_000_000);
-            assert_eq!(c.net.arch, deepga::net::Arch::Large);
+            assert_eq!(c.net.arch, deepga::nn::Arch::Large);
             assert_eq!(c.net.recurrent, rec);
             assert_eq!(c.env.name(), g);
         }

@@ -2,7 +2,7 @@
 //! passes, gives every episode exactly the result it has when played alone.
 use deepga::config::{Config, EnvConfig, DEFAULT_CONFIG};
 use deepga::eval::{lockstep_chunks, Episode, Worker};
-use deepga::net::{Arch, NetConfig};
+use deepga::nn::{Arch, NetConfig};
 
 fn alone_and_together(
     env: &EnvConfig,

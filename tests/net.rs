@@ -1,7 +1,7 @@
 //! Networks on real libtorch: sizes, SAME padding, the recurrent layer, genomes.
-use deepga::eval::{build, Recipe};
+use deepga::genome::{build, Recipe};
 use deepga::genome::{build_params, init_params, mutate, param_hash, Genome};
-use deepga::net::{argmax, same_pad, Arch, IoShape, NetConfig, Network, RecurrentImpl};
+use deepga::nn::{argmax, same_pad, Arch, IoShape, NetConfig, Network, RecurrentImpl};
 use std::sync::Arc;
 
 const IO: IoShape = IoShape {

@@ -1,6 +1,5 @@
 //! The CLI layer: output folders are never overwritten; commands run end to end.
 
-use deepga::rc::cli::{create_out_dir, run, write_atomic, RcCommand};
 
 fn scratch(name: &str) -> std::path::PathBuf {
     let d = std::env::temp_dir().join(format!("rc_cli_test_{}_{name}", std::process::id()));
@@ -8,31 +7,39 @@ fn scratch(name: &str) -> std::path::PathBuf {
     d
 }
 
+/// Runs `deepga ARGS` (the real binary) and returns (success, stdout + stderr).
+fn deepga(args: &[&str]) -> (bool, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_deepga"))
+        .args(args)
+        .output()
+        .expect("run deepga");
+    let text = String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    (out.status.success(), text)
+}
+
 #[test]
 fn an_existing_output_folder_is_refused_with_the_fix_named() {
     let d = scratch("exists");
-    create_out_dir(&d).unwrap();
-    let err = create_out_dir(&d).unwrap_err().to_string();
+    std::fs::create_dir_all(&d).unwrap();
+    std::fs::write(d.join("keep.txt"), b"x").unwrap();
+    let out = d.to_str().unwrap();
+    let (ok, err) = deepga(&["rc", "robustness", "configs/rc_task/pre_evolved_dn.json", "--worlds", "5", "--out", out]);
+    assert!(!ok);
     assert!(
         err.contains("already exists") && err.contains("--out"),
         "{err}"
     );
-    write_atomic(&d.join("a.txt"), b"x").unwrap();
-    assert_eq!(std::fs::read(d.join("a.txt")).unwrap(), b"x");
-    assert!(!d.join("a.txt.tmp").exists());
+    assert_eq!(err.trim().lines().count(), 1, "one line: {err}");
+    assert_eq!(std::fs::read(d.join("keep.txt")).unwrap(), b"x", "nothing written is lost");
+    assert_eq!(std::fs::read_dir(&d).unwrap().count(), 1);
     std::fs::remove_dir_all(&d).unwrap();
 }
 
 #[test]
 fn robustness_and_picture_commands_run_on_the_shipped_genome() {
     let d = scratch("run");
-    run(RcCommand::Robustness {
-        genome: "configs/rc_task/pre_evolved_dn.json".into(),
-        worlds: 200,
-        step_limit: None,
-        out: Some(d.clone()),
-    })
-    .unwrap();
+    let (ok, text) = deepga(&["rc", "robustness", "configs/rc_task/pre_evolved_dn.json", "--worlds", "200", "--out", d.to_str().unwrap()]);
+    assert!(ok, "{text}");
     let text = std::fs::read_to_string(d.join("robustness.json")).unwrap();
     let r: deepga::rc::robustness::RobustnessReport = serde_json::from_str(&text).unwrap();
     assert_eq!(r.worlds, 200);
@@ -54,33 +61,14 @@ fn robustness_and_picture_commands_run_on_the_shipped_genome() {
         r.completion
     );
     let png = d.join("growth.png");
-    run(RcCommand::Picture {
-        genome: "configs/rc_task/pre_evolved_dn.json".into(),
-        kind: deepga::rc::cli::PictureKind::Growth,
-        seed: 0,
-        width: 3,
-        robustness: Some(1),
-        at_step: 0,
-        cell_px: 4,
-        iterations: vec![1, 2, 5, 10, 20, 50],
-        out: png.clone(),
-    })
-    .unwrap();
+    let png_arg = png.to_str().unwrap();
+    let (ok, text) = deepga(&["rc", "picture", "configs/rc_task/pre_evolved_dn.json", "--kind", "growth", "--robustness", "1", "--cell-px", "4", "--iterations", "1,2,5,10,20,50", "--out", png_arg]);
+    assert!(ok, "{text}");
     let img = image::open(&png).unwrap();
     assert_eq!(img.height(), 80);
     assert_eq!(img.width(), 7 * 80 + 6 * 8);
     // A second picture to the same file is refused.
-    let again = run(RcCommand::Picture {
-        genome: "configs/rc_task/pre_evolved_dn.json".into(),
-        kind: deepga::rc::cli::PictureKind::Landscape,
-        seed: 0,
-        width: 3,
-        robustness: None,
-        at_step: 0,
-        cell_px: 4,
-        iterations: vec![50],
-        out: png,
-    });
-    assert!(again.unwrap_err().to_string().contains("already exists"));
+    let (ok, again) = deepga(&["rc", "picture", "configs/rc_task/pre_evolved_dn.json", "--kind", "landscape", "--cell-px", "4", "--iterations", "50", "--out", png_arg]);
+    assert!(!ok && again.contains("already exists"), "{again}");
     std::fs::remove_dir_all(&d).unwrap();
 }

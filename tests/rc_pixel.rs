@@ -1,6 +1,6 @@
 //! The pixel environment: colours, the carrying colour, the frame stack, rewards.
 
-use deepga::env::Environment;
+use deepga::environment::Environment;
 use deepga::rc::pixel::{ColourMode, PixelEnvConfig, RcPixelEnv, FRAME_STACK};
 use deepga::rc::world::{world_seed, Cell, World, AGENT_CARRYING_RGB, AGENT_RGB};
 

@@ -4,7 +4,7 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use deepga::env::Environment;
+use deepga::environment::Environment;
 use deepga::rc::pixel::{ColourMode, PixelEnvConfig, RcPixelEnv};
 
 struct Counting;

@@ -4,7 +4,9 @@
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use deepga::report::{self, images, ReportError, RgbFrame, Tile};
+use deepga::output::images::{self, RgbFrame, Tile};
+use deepga::output::FileError;
+use deepga::report::{self, ReportError};
 
 const HEADER: &str = "generation,frames,elite_validation_mean,elite_individual,elite_mutations,train_best,train_mean,train_median,wall_seconds,frames_per_second";
 
@@ -319,7 +321,10 @@ fn gif_round_trips() {
     };
     assert!(images::write_gif(&root.join("bad.gif"), &[bad], 4).is_err());
     assert!(
-        images::write_gif(&path, &frames, 4).is_err(),
+        matches!(
+            images::write_gif(&path, &frames, 4),
+            Err(FileError::Exists(_))
+        ),
         "must not overwrite"
     );
     let _ = fs::remove_dir_all(&root);

@@ -1,4 +1,4 @@
-//! The River Crossing (RC) Task (`shared/spec/rc-task.md`, issue 5).
+//! The River Crossing (RC) Task of the thesis' chapters 3 to 6 (`docs/rc-task.md`).
 //!
 //! How the parts fit together:
 //! - [`world`]: the 20 x 20 world, its seeded generation, the step rules, text output.
@@ -7,17 +7,15 @@
 //!   and 6 built from [`dn`] (Object or Pixel DN), [`shunting`] (Static SM or ConvNet-SM)
 //!   and [`movement`] (static gradient ascent or the Mov network).
 //! - [`pixel`]: the pixel task for the deep GA, [`pixel::RcPixelEnv`] implementing
-//!   [`crate::env::Environment`], and [`pixel::PixelPolicyAgent`], which lets any pixel
+//!   [`crate::environment::Environment`], and [`pixel::PixelPolicyAgent`], which lets any pixel
 //!   policy (a deep-GA elite) play as an `RcAgent`.
 //! - [`ga`]: the small seeded GA for the modular agents' weights.
 //! - [`robustness`]: the Robustness Test (10,000 fixed worlds at river width 3).
 //! - [`config`]: typed experiment configs (`configs/rc_task/*.toml`) and genome files.
 //! - [`experiment`]: evolve once, or repeat over seeds and tabulate (thesis Table 5.1).
 //! - [`render`]: PNG pictures (world + path, activity heatmaps, their growth).
-//! - [`cli`]: the `deepga rc ...` subcommands.
 
 pub mod agents;
-pub mod cli;
 pub mod config;
 pub mod dn;
 pub mod experiment;
@@ -30,6 +28,5 @@ pub mod shunting;
 pub mod world;
 
 pub use agents::{AgentAction, AgentParams, ModularAgent, RcAgent};
-pub use cli::{run, RcCommand};
 pub use pixel::{PixelEnvConfig, RcPixelEnv};
 pub use world::{AgentState, Cell, Move, World};

@@ -22,7 +22,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::env::{EnvError, Environment, Step};
+use crate::environment::{EnvError, Environment, Step};
 use crate::rc::agents::{AgentAction, RcAgent};
 use crate::rc::world::{
     world_seed, AgentState, Cell, Move, StepOutcome, World, AGENT_CARRYING_RGB, AGENT_RGB,

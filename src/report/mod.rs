@@ -4,25 +4,22 @@
 //! - [`stats`] has the tests and summaries (Welch, Mann–Whitney, bootstrap median CI).
 //! - [`mod@table`] builds Table 7.2 (text, CSV, Markdown); [`table()`] is the entry point.
 //! - [`mod@plot`] draws one learning-curve PNG per game; [`plot()`] is the entry point.
-//! - [`images`] writes GIFs and tile grids and draws a tiny bitmap font (for the main
-//!   crate's videos and activation pictures).
 //!
 //! Output files are never overwritten: each is written to a temporary file in the same
 //! folder and then linked into place only if the target does not exist yet. A run of
 //! [`table()`] or [`plot()`] whose output already exists fails before writing anything,
 //! with [`ReportError::OutputExists`] naming the file and the fix.
 
-pub mod images;
 pub mod plot;
 pub mod runs;
 pub mod stats;
 pub mod table;
 
+use crate::output::FileError;
 use std::fs;
 use std::io;
 use std::path::{Path, PathBuf};
 
-pub use images::{draw_text_5x7, grid_png, write_gif, RgbFrame, Tile};
 pub use runs::{discover_runs, load_eval, load_run, load_runs, EvalScores, RunRecord};
 pub use stats::{
     bootstrap_median_ci, mann_whitney_u, median, percent_difference, welch_t_test, MannWhitney,
@@ -211,49 +208,22 @@ fn refuse_existing(paths: &[&Path]) -> Result<(), ReportError> {
     }
 }
 
-/// Writes `bytes` to a new file at `path`: first to a temporary file beside it, then
-/// hard-linked into place, which fails if `path` exists (so nothing is ever overwritten,
-/// even by a race). Where hard links are unsupported it falls back to a rename after
-/// checking that `path` does not exist.
+/// Writes `bytes` to a new file at `path`, never over an existing one
+/// ([`crate::output::write_new`]).
 pub fn write_new(path: &Path, bytes: &[u8]) -> Result<(), ReportError> {
-    let tmp = temp_path(path);
-    let io = |p: &Path| {
-        let p = p.to_path_buf();
-        move |source| ReportError::Io { path: p, source }
-    };
-    fs::write(&tmp, bytes).map_err(io(&tmp))?;
-    place_new(&tmp, path)
+    Ok(crate::output::write_new(path, bytes)?)
 }
 
-/// The temporary file name used while writing `path`: `.<name>.tmp-<pid>` beside it.
-pub(crate) fn temp_path(path: &Path) -> PathBuf {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    path.with_file_name(format!(".{name}.tmp-{}", std::process::id()))
-}
-
-/// Moves the finished temporary file `tmp` to `path`, refusing to replace a file.
-pub(crate) fn place_new(tmp: &Path, path: &Path) -> Result<(), ReportError> {
-    let result = match fs::hard_link(tmp, path) {
-        Ok(()) => fs::remove_file(tmp).map_err(|source| ReportError::Io {
-            path: tmp.to_path_buf(),
-            source,
-        }),
-        Err(e) if e.kind() == io::ErrorKind::AlreadyExists => {
-            Err(ReportError::OutputExists(path.to_path_buf()))
+impl From<FileError> for ReportError {
+    fn from(e: FileError) -> Self {
+        match e {
+            FileError::Exists(p) => ReportError::OutputExists(p),
+            FileError::Write { path, source } | FileError::Read { path, source } => {
+                ReportError::Io { path, source }
+            }
+            FileError::Encode { path, msg } => ReportError::Image { path, msg },
         }
-        Err(_) if path.exists() => Err(ReportError::OutputExists(path.to_path_buf())),
-        Err(_) => fs::rename(tmp, path).map_err(|source| ReportError::Io {
-            path: path.to_path_buf(),
-            source,
-        }),
-    };
-    if result.is_err() {
-        let _ = fs::remove_file(tmp);
     }
-    result
 }
 
 #[cfg(test)]
@@ -287,7 +257,7 @@ mod tests {
         let e = write_new(&p, b"two").unwrap_err();
         assert!(matches!(e, ReportError::OutputExists(_)), "{e}");
         assert_eq!(fs::read(&p).unwrap(), b"one");
-        assert!(!temp_path(&p).exists());
+        assert_eq!(fs::read_dir(&dir).unwrap().count(), 1, "no temporary file is left");
         let _ = fs::remove_dir_all(&dir);
     }
 }

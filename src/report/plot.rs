@@ -22,7 +22,7 @@ use std::path::Path;
 
 use plotters::prelude::*;
 
-use super::images::encode_png_rgb;
+use crate::output::images::encode_png_rgb;
 use super::runs::{display_game, RunRecord};
 use super::stats::{bootstrap_median_ci, median};
 use super::table::{row_key, RowKey};

@@ -22,16 +22,7 @@ use serde::Deserialize;
 
 use super::ReportError;
 
-/// Name of the run configuration file.
-pub const CONFIG_FILE: &str = "config.toml";
-/// Name of the per-generation log.
-pub const LOG_FILE: &str = "log.csv";
-/// Name of the final elite's evaluation.
-pub const EVAL_FILE: &str = "eval.json";
-/// Column of `log.csv` holding cumulative frames.
-pub const COL_FRAMES: &str = "frames";
-/// Column of `log.csv` holding the elite's validation mean (the curve's y value).
-pub const COL_ELITE: &str = "elite_validation_mean";
+use crate::ga::log::{COL_ELITE, COL_FRAMES, CONFIG_FILE, EVAL_FILE, LOG_CSV as LOG_FILE};
 
 /// The final elite's evaluation episodes (from `eval.json`).
 #[derive(Debug, Clone, PartialEq)]
@@ -138,7 +129,7 @@ fn read_text(path: &Path) -> Result<String, ReportError> {
 /// Normalises a game name to its snake_case ROM id: `frostbite`, `ALE/Frostbite-v5` and
 /// `FrostbiteNoFrameskip-v4` all give `frostbite`. `None` for any other form.
 pub fn normalize_game(name: &str) -> Option<String> {
-    crate::games::parse_game(name).ok().map(|g| g.rom)
+    crate::atari::games::parse_game(name).ok().map(|g| g.rom)
 }
 
 /// The display name of a ROM id: `crazy_climber` -> `Crazy Climber`.

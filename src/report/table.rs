@@ -24,7 +24,7 @@ use super::stats::{mann_whitney_u, percent_difference, welch_t_test};
 use super::ReportError;
 
 /// The games of thesis Table 7.2 as ROM ids, in the thesis' row order.
-pub const THESIS_GAMES: [&str; 12] = crate::games::CHAPTER7_GAMES;
+pub const THESIS_GAMES: [&str; 12] = crate::atari::games::CHAPTER7_GAMES;
 
 /// One row of the thesis' published Table 7.2 (best of 5 runs, 4e9 frames, Large net).
 #[derive(Debug, Clone, Copy, PartialEq)]

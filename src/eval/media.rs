@@ -1,10 +1,10 @@
 //! What people look at: GIFs of an elite playing and activation pictures of its network
 //! (thesis Figures 7.3 to 7.5: the processed observation, conv1's feature maps and, for
 //! recurrent nets, the recurrent layer's maps after iterations 0, 1, 5, 10 and K).
-use crate::elite::{EliteError, EliteFile};
+use crate::genome::elite::{EliteError, EliteFile};
 use crate::eval::{EvalError, Worker};
-use crate::report::images::{draw_text_5x7_scaled, grid_png, write_gif, RgbFrame, Tile};
-use crate::report::ReportError;
+use crate::output::FileError;
+use crate::output::images::{draw_text_5x7_scaled, grid_png, write_gif, RgbFrame, Tile};
 use std::path::{Path, PathBuf};
 
 /// Errors making pictures.
@@ -15,9 +15,9 @@ pub enum MediaError {
     #[error(transparent)]
     Eval(#[from] EvalError),
     #[error(transparent)]
-    Report(#[from] ReportError),
+    File(#[from] FileError),
     #[error(transparent)]
-    Net(#[from] crate::net::NetError),
+    Net(#[from] crate::nn::NetError),
     #[error("this environment cannot render colour frames")]
     NoRender,
     #[error("{0} already exists: nothing was overwritten (remove it or choose another path)")]
@@ -51,7 +51,7 @@ pub fn record_gif(
     let mut step = 0usize;
     let mut failed = false;
     let mut grab =
-        |env: &dyn crate::env::Environment, score: f64, frames: &mut Vec<RgbFrame>| match env
+        |env: &dyn crate::environment::Environment, score: f64, frames: &mut Vec<RgbFrame>| match env
             .render_rgb(&mut buf)
         {
             Some((h, w)) => {
@@ -115,7 +115,7 @@ pub fn activation_pictures(
             return Err(MediaError::Exists(p.to_path_buf()));
         }
     }
-    std::fs::create_dir_all(dir).map_err(|source| ReportError::Io {
+    std::fs::create_dir_all(dir).map_err(|source| FileError::Write {
         path: dir.to_path_buf(),
         source,
     })?;
@@ -156,7 +156,7 @@ pub fn activation_pictures(
     let iters: Vec<usize> = [0, 1, 5, 10, k].into_iter().filter(|&t| t <= k).collect();
     let (base, rec) = worker.net.conv1_maps(&iters)?;
     let channels = base.len() / {
-        let (o, _, _) = crate::net::same_pad(io.height, 8, 4);
+        let (o, _, _) = crate::nn::same_pad(io.height, 8, 4);
         o * o
     };
     let side = ((base.len() / channels) as f64).sqrt() as usize;

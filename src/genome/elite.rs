@@ -4,10 +4,9 @@
 //! FNV hash of their bits proves the rebuild is identical (a corrupted file, a foreign
 //! file or an incompatible version fails with a clear error).
 use crate::config::EnvConfig;
-use crate::eval::{io_shape, make_env, EvalError, Worker};
-use crate::files::{read_text, FileError};
 use crate::genome::{build_params, param_hash, Genome};
-use crate::net::{layout, IoShape, NetConfig, Network};
+use crate::nn::{layout, IoShape, NetConfig};
+use crate::output::{read_text, FileError};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -53,8 +52,6 @@ pub enum EliteError {
         actual: String,
         expected: String,
     },
-    #[error(transparent)]
-    Eval(#[from] EvalError),
 }
 
 impl EliteFile {
@@ -98,30 +95,5 @@ impl EliteFile {
             });
         }
         Ok((file, params))
-    }
-
-    /// A worker (environment + network) with this elite's parameters loaded.
-    /// A worker playing this elite on `env`, `lockstep` episodes at a time.
-    pub fn worker(
-        &self,
-        env: &EnvConfig,
-        params: &[f32],
-        lockstep: usize,
-    ) -> Result<Worker, EliteError> {
-        let cfg = env;
-        let env = make_env(env)?;
-        let io = io_shape(env.as_ref());
-        if io != self.io {
-            return Err(EliteError::Malformed {
-                path: "<elite>".into(),
-                msg: format!(
-                    "the environment has shape {io:?}, the elite was trained on {:?}",
-                    self.io
-                ),
-            });
-        }
-        let mut net = Network::new(&self.net, io, lockstep.max(1)).map_err(EvalError::from)?;
-        net.params_mut().copy_from_slice(params);
-        Ok(Worker::from_parts(env, net, cfg))
     }
 }

@@ -1,102 +1,14 @@
-//! Playing episodes with networks: the evaluator interface and its local, threaded form.
-//!
-//! The GA hands an [`Evaluator`] a list of [`Job`]s. A job names how to build one
-//! individual's parameters (a [`Recipe`] over the parent cache) and the seeds of the
-//! episodes it plays. Results come back in job order, whatever the completion order,
-//! so the number of threads never changes a run. A remote evaluator (workers on other
-//! machines holding the same parent cache, rebuilt from seed chains) can implement the
-//! same trait.
+//! One network and its environments, reused for every job: lockstep play of a job's
+//! episodes, one batched forward pass per step.
+use super::{EvalError, Episode, Job};
 use crate::config::EnvConfig;
-use crate::env::{EnvError, Environment};
-use crate::genome::{init_params, mutate};
-use crate::net::{IoShape, Layout, NetConfig, NetError, Network};
+use crate::environment::{EnvError, Environment};
+use crate::genome::elite::EliteFile;
+use crate::genome::build;
+use crate::nn::{IoShape, NetConfig, Network};
 use indicatif::ProgressBar;
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::{Arc, Mutex};
-
-/// How to build an individual's parameters.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Recipe {
-    /// `init(s0)`: a generation-0 individual.
-    Init(u64),
-    /// Parent `cache[parent]` plus one mutation with `seed`.
-    Mutate { parent: usize, seed: u64 },
-    /// `cache[index]` unchanged.
-    Cached(usize),
-}
-
-/// One individual and the episodes it plays.
-#[derive(Debug, Clone)]
-pub struct Job {
-    pub recipe: Recipe,
-    pub episode_seeds: Vec<u64>,
-    /// Frame cap of these episodes (agent-step frames).
-    pub frame_cap: u64,
-}
-
-/// What one episode gave.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Episode {
-    pub ret: f64,
-    /// Emulator frames, reset included.
-    pub frames: u64,
-    pub steps: u64,
-}
-
-/// Errors while evaluating.
-#[derive(Debug, thiserror::Error)]
-pub enum EvalError {
-    #[error(transparent)]
-    Env(#[from] EnvError),
-    #[error(transparent)]
-    Net(#[from] NetError),
-    #[error("cannot create environment: {0}")]
-    Make(String),
-    #[error("recipe refers to parent {0}, but the cache holds {1}")]
-    BadParent(usize, usize),
-    #[error("an evaluation worker panicked")]
-    Panic,
-    #[error("stopped by the observer")]
-    Stop,
-}
-
-/// Plays jobs; results are in job order.
-pub trait Evaluator {
-    fn evaluate(
-        &mut self,
-        jobs: &[Job],
-        cache: &[Arc<Vec<f32>>],
-        sigma: f32,
-        progress: Option<&ProgressBar>,
-    ) -> Result<Vec<Vec<Episode>>, EvalError>;
-    /// The parameter layout of the networks this evaluator runs.
-    fn layout(&self) -> &Layout;
-}
-
-/// Builds a recipe's parameters into `out`.
-pub fn build(
-    recipe: Recipe,
-    layout: &Layout,
-    cache: &[Arc<Vec<f32>>],
-    sigma: f32,
-    out: &mut [f32],
-) -> Result<(), EvalError> {
-    match recipe {
-        Recipe::Init(s0) => init_params(layout, s0, out),
-        Recipe::Mutate { parent, seed } => {
-            let p = cache
-                .get(parent)
-                .ok_or(EvalError::BadParent(parent, cache.len()))?;
-            out.copy_from_slice(p);
-            mutate(seed, sigma, out);
-        }
-        Recipe::Cached(i) => {
-            let p = cache.get(i).ok_or(EvalError::BadParent(i, cache.len()))?;
-            out.copy_from_slice(p);
-        }
-    }
-    Ok(())
-}
+use std::sync::Arc;
 
 /// Creates the environment a config names.
 pub fn make_env(cfg: &EnvConfig) -> Result<Box<dyn Environment>, EvalError> {
@@ -322,147 +234,69 @@ impl Worker {
         })
     }
 
-    fn run(
+    /// Builds a job's individual from the pool's parameters and plays its episodes.
+    pub fn run(
         &mut self,
         job: &Job,
-        cache: &[Arc<Vec<f32>>],
+        pool: &[Arc<Vec<f32>>],
         sigma: f32,
     ) -> Result<Vec<Episode>, EvalError> {
         let (layout, params) = self.net.layout_and_params_mut();
-        build(job.recipe, layout, cache, sigma, params)?;
+        build(job.recipe, layout, pool, sigma, params)?;
         self.play_all(&job.episode_seeds, job.frame_cap)
     }
-}
 
-/// Runs `f(worker, i)` for `i in 0..n` on one thread per worker, taking indices in
-/// order from a shared counter; results come back in index order, whatever the
-/// completion order. The first error (in index order) is returned; after an error the
-/// remaining indices are skipped.
-pub fn parallel_map<W: Send, T: Send>(
-    workers: &mut [W],
-    n: usize,
-    progress: Option<&ProgressBar>,
-    f: impl Fn(&mut W, usize) -> Result<T, EvalError> + Sync,
-) -> Result<Vec<T>, EvalError> {
-    type Slot<T> = Option<Result<T, EvalError>>;
-    let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<Slot<T>>> = Mutex::new((0..n).map(|_| None).collect());
-    std::thread::scope(|s| {
-        for w in workers.iter_mut() {
-            let (next, results, f) = (&next, &results, &f);
-            s.spawn(move || loop {
-                // OpenMP's thread count is per thread: each worker asks libtorch for one,
-                // or every op would fan out over all cores and oversubscribe them.
-                tch::set_num_threads(1);
-                let i = next.fetch_add(1, Ordering::Relaxed);
-                if i >= n {
-                    break;
-                }
-                let r = f(w, i);
-                let failed = r.is_err();
-                if let Ok(mut guard) = results.lock() {
-                    guard[i] = Some(r);
-                }
-                if let Some(p) = progress {
-                    p.inc(1);
-                }
-                if failed {
-                    next.store(n, Ordering::Relaxed);
-                    break;
-                }
+    /// A worker playing `elite` (with its rebuilt `params`) on `env`, `lockstep`
+    /// episodes at a time; `path` names the elite in errors.
+    pub fn for_elite(
+        elite: &EliteFile,
+        params: &[f32],
+        env: &EnvConfig,
+        lockstep: usize,
+        path: &str,
+    ) -> Result<Self, EvalError> {
+        let made = make_env(env)?;
+        let io = io_shape(made.as_ref());
+        if io != elite.io {
+            return Err(EvalError::Elite {
+                path: path.to_string(),
+                msg: format!(
+                    "the environment has shape {io:?}, the elite was trained on {:?}",
+                    elite.io
+                ),
             });
         }
-    });
-    let results = results.into_inner().map_err(|_| EvalError::Panic)?;
-    let mut out = Vec::with_capacity(n);
-    let mut missing = false;
-    for r in results {
-        match r {
-            Some(r) => out.push(r?),
-            None => missing = true,
+        let mut net = Network::new(&elite.net, io, lockstep.max(1))?;
+        net.params_mut().copy_from_slice(params);
+        Ok(Self::from_parts(made, net, env))
+    }
+}
+
+
+/// Plays one episode of a uniform-random policy whose RNG is seeded with `policy_seed`
+/// (the baseline an elite is compared with; `deepga play` without an elite).
+pub fn play_random(
+    env: &mut dyn Environment,
+    episode_seed: u64,
+    policy_seed: u64,
+    frame_cap: u64,
+) -> Result<Episode, EnvError> {
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(policy_seed);
+    let mut obs = vec![0f32; env.obs_len()];
+    env.set_frame_cap(frame_cap);
+    env.reset(episode_seed, &mut obs)?;
+    let (mut ret, mut steps) = (0.0, 0);
+    loop {
+        let s = env.step(rng.random_range(0..env.num_actions()), &mut obs)?;
+        ret += s.reward;
+        steps += 1;
+        if s.done {
+            return Ok(Episode {
+                ret,
+                frames: env.frames(),
+                steps,
+            });
         }
-    }
-    if missing {
-        return Err(EvalError::Panic);
-    }
-    Ok(out)
-}
-
-/// Episodes played in lockstep by default. Measured here (one thread, 16 episodes of
-/// Frostbite): 1.48x the one-at-a-time rate for the Large net at 8 lanes, against 1.35x
-/// at 4 and 1.40x at 16, where the lanes' emulators no longer fit in the L2 cache.
-pub const DEFAULT_LOCKSTEP: usize = 8;
-
-/// Splits `len` episodes into the fewest runs of at most `lockstep` that number at least
-/// `min_parts` (when there are that many episodes), of nearly equal sizes, in order.
-pub fn lockstep_chunks(
-    len: usize,
-    lockstep: usize,
-    min_parts: usize,
-) -> Vec<std::ops::Range<usize>> {
-    if len == 0 {
-        return Vec::new();
-    }
-    let parts = len.div_ceil(lockstep.max(1)).max(min_parts).min(len);
-    (0..parts)
-        .map(|p| p * len / parts..(p + 1) * len / parts)
-        .collect()
-}
-
-/// Threads on this machine, one worker each.
-pub struct LocalEvaluator {
-    workers: Vec<Worker>,
-    layout: Layout,
-}
-
-impl LocalEvaluator {
-    /// `threads` workers (0 = one per core), each playing a job's episodes `lockstep`
-    /// at a time. libtorch is limited to one intra-op thread: parallelism is across
-    /// jobs.
-    pub fn new(
-        env_cfg: &EnvConfig,
-        net_cfg: &NetConfig,
-        threads: usize,
-        lockstep: usize,
-    ) -> Result<Self, EvalError> {
-        tch::set_num_threads(1);
-        let n = if threads == 0 {
-            std::thread::available_parallelism()
-                .map(|n| n.get())
-                .unwrap_or(1)
-        } else {
-            threads
-        };
-        let workers = (0..n)
-            .map(|_| Worker::new(env_cfg, net_cfg, lockstep))
-            .collect::<Result<Vec<_>, _>>()?;
-        let layout = workers[0].net.layout().clone();
-        Ok(Self { workers, layout })
-    }
-
-    pub fn threads(&self) -> usize {
-        self.workers.len()
-    }
-
-    pub fn io(&self) -> IoShape {
-        self.workers[0].net.io()
-    }
-}
-
-impl Evaluator for LocalEvaluator {
-    fn evaluate(
-        &mut self,
-        jobs: &[Job],
-        cache: &[Arc<Vec<f32>>],
-        sigma: f32,
-        progress: Option<&ProgressBar>,
-    ) -> Result<Vec<Vec<Episode>>, EvalError> {
-        parallel_map(&mut self.workers, jobs.len(), progress, |w, i| {
-            w.run(&jobs[i], cache, sigma)
-        })
-    }
-
-    fn layout(&self) -> &Layout {
-        &self.layout
     }
 }

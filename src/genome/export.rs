@@ -2,9 +2,9 @@
 //! `conv1.weight` is `[out, in, kh, kw]`, `fc.weight` is `[out, in]`, the recurrent
 //! kernel `recurrent.weight` is `[32, 1, 3, 3]` for `groups = 32`), plus a JSON file
 //! describing the architecture so the forward pass can be rebuilt in Python.
-use crate::elite::EliteFile;
-use crate::files::{write_new, FileError};
-use crate::net::{layout, same_pad, Layout};
+use crate::genome::elite::EliteFile;
+use crate::output::{write_new, FileError};
+use crate::nn::{layout, same_pad, Layout};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use tch::Tensor;
@@ -82,7 +82,7 @@ pub fn export(
         forward.push(format!("o = h; p = o; repeat {k} times: p = relu(o + conv2d(p, recurrent.weight, padding 1, groups = channels)); h = p"));
     }
     forward.push("h = relu(conv2d(pad(h), conv2, stride 2))".into());
-    if elite.net.arch == crate::net::Arch::Large {
+    if elite.net.arch == crate::nn::Arch::Large {
         forward.push("h = relu(conv2d(pad(h), conv3, stride 1))".into());
     }
     forward.push("h = relu(linear(flatten(h), fc)); y = linear(h, out); action = argmax(y) (lowest index on ties)".into());

@@ -1,14 +1,24 @@
 //! `deepga bench`: the measurements the performance targets are judged by, all taken in
 //! one run (the machine is shared and noisy, so read the ratios, not the absolute times).
-use crate::atari::{AtariEnv, AtariSettings};
-use crate::config::{Config, DEFAULT_CONFIG};
-use crate::env::Environment;
-use crate::eval::{Evaluator, Job, LocalEvaluator, Recipe};
-use crate::genome::mutate;
-use crate::net::{Arch, IoShape, NetConfig, Network, RecurrentImpl};
 use anyhow::Result;
-use std::sync::Arc;
+use deepga::atari::{AtariEnv, AtariSettings};
+use deepga::config::{Config, DEFAULT_CONFIG};
+use deepga::environment::Environment;
+use deepga::eval::{Batch, Evaluator, Job, LocalEvaluator, Phase};
+use deepga::genome::{mutate, Genome, Recipe};
+use deepga::nn::{Arch, IoShape, NetConfig, Network, RecurrentImpl};
 use std::time::Instant;
+
+/// A batch of `jobs` over the one-genome pool `[init(1)]`.
+fn batch(jobs: Vec<Job>) -> Batch {
+    Batch {
+        generation: 0,
+        phase: Phase::Train,
+        sigma: 0.002,
+        pool: vec![Genome::new(1)],
+        jobs,
+    }
+}
 
 /// Options of the benchmark.
 #[derive(Debug, Clone)]
@@ -95,14 +105,11 @@ fn end_to_end(
     threads: usize,
 ) -> Result<(f64, f64)> {
     let mut cfg = Config::from_str_with(DEFAULT_CONFIG, "bench", &[])?;
-    if let crate::config::EnvConfig::Atari(a) = &mut cfg.env {
+    if let deepga::config::EnvConfig::Atari(a) = &mut cfg.env {
         a.game = game.to_string();
     }
     cfg.net = net.clone();
     let mut eval = LocalEvaluator::new(&cfg.env, &cfg.net, threads, 1)?;
-    let mut parent = vec![0f32; eval.layout().total()];
-    crate::genome::init_params(eval.layout(), 1, &mut parent);
-    let cache = vec![Arc::new(parent)];
     let jobs: Vec<Job> = (0..individuals as u64)
         .map(|i| Job {
             recipe: Recipe::Mutate {
@@ -114,9 +121,10 @@ fn end_to_end(
         })
         .collect();
     // Warm-up: one individual per worker, so every thread's libtorch state is ready.
-    eval.evaluate(&jobs[..threads.min(jobs.len())], &cache, 0.002, None)?;
+    // (This also builds the pool's parameters, outside the timing.)
+    eval.evaluate(&batch(jobs[..threads.min(jobs.len())].to_vec()), &|_| {})?;
     let t = Instant::now();
-    let res = eval.evaluate(&jobs, &cache, 0.002, None)?;
+    let res = eval.evaluate(&batch(jobs), &|_| {})?;
     let secs = t.elapsed().as_secs_f64();
     let frames: u64 = res.iter().flatten().map(|e| e.frames).sum();
     Ok((frames as f64 / secs, secs / individuals as f64))
@@ -129,25 +137,22 @@ fn validation(
     net: &NetConfig,
     episodes: usize,
     lockstep: usize,
-) -> Result<(f64, Vec<crate::eval::Episode>)> {
+) -> Result<(f64, Vec<deepga::eval::Episode>)> {
     let mut cfg = Config::from_str_with(DEFAULT_CONFIG, "bench", &[])?;
-    if let crate::config::EnvConfig::Atari(a) = &mut cfg.env {
+    if let deepga::config::EnvConfig::Atari(a) = &mut cfg.env {
         a.game = game.to_string();
     }
     cfg.net = net.clone();
     let mut eval = LocalEvaluator::new(&cfg.env, &cfg.net, 1, lockstep)?;
-    let mut params = vec![0f32; eval.layout().total()];
-    crate::genome::init_params(eval.layout(), 1, &mut params);
-    let cache = vec![Arc::new(params)];
     let job = |n: usize| Job {
         recipe: Recipe::Cached(0),
         episode_seeds: (0..n as u64).map(|e| 1000 + e).collect(),
         frame_cap: 2_000,
     };
     // Warm-up, which also makes the lanes' environments.
-    eval.evaluate(&[job(lockstep.min(episodes))], &cache, 0.002, None)?;
+    eval.evaluate(&batch(vec![job(lockstep.min(episodes))]), &|_| {})?;
     let t = Instant::now();
-    let mut res = eval.evaluate(&[job(episodes)], &cache, 0.002, None)?;
+    let mut res = eval.evaluate(&batch(vec![job(episodes)]), &|_| {})?;
     let secs = t.elapsed().as_secs_f64();
     let eps = res.pop().unwrap_or_default();
     let frames: u64 = eps.iter().map(|e| e.frames).sum();
@@ -197,11 +202,11 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<Row>> {
         .collect();
     // A kernel as `init` draws it (N(0, 1) * recurrent_init_std).
     let mut kernel = vec![0f32; planes * 9];
-    mutate(11, crate::net::DEFAULT_REC_INIT_STD, &mut kernel);
-    let mut scratch = vec![0f32; crate::net::recurrence_scratch_len(side, side)];
+    mutate(11, deepga::nn::DEFAULT_REC_INIT_STD, &mut kernel);
+    let mut scratch = vec![0f32; deepga::nn::recurrence::recurrence_scratch_len(side, side)];
     let mut out = vec![0f32; o.len()];
     let rec_us = time(opts.forwards * 5, || {
-        crate::net::recurrence(
+        deepga::nn::recurrence::recurrence(
             &o,
             &kernel,
             planes,
@@ -224,7 +229,7 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<Row>> {
     let (k, n) = (7744usize, 512usize);
     let w: Vec<f32> = (0..n * k).map(|i| ((i * 31) % 97) as f32 * 1e-4).collect();
     let bias = vec![0.1f32; n];
-    let lanes = crate::eval::DEFAULT_LOCKSTEP;
+    let lanes = deepga::config::DEFAULT_LOCKSTEP;
     let x: Vec<f32> = (0..lanes * k)
         .map(|i| ((i * 7) % 13) as f32 * 0.1)
         .collect();
@@ -232,7 +237,7 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<Row>> {
     let mut fc_us = [0f64; 2];
     for (slot, m) in [(0usize, 1usize), (1, lanes)] {
         fc_us[slot] = time(opts.forwards.max(7), || {
-            let d = crate::gemm::Dense {
+            let d = deepga::nn::dense::Dense {
                 weight: &w,
                 bias: &bias,
                 inputs: k,
@@ -256,7 +261,7 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<Row>> {
     let large = NetConfig::new(Arch::Large, false);
     let mut mutation = vec![
         0f32;
-        crate::net::layout(
+        deepga::nn::layout(
             &large,
             IoShape {
                 channels: 4,
@@ -353,7 +358,7 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<Row>> {
     });
 
     // Lockstep validation: one individual's episodes with batched forward passes.
-    let lanes = crate::eval::DEFAULT_LOCKSTEP;
+    let lanes = deepga::config::DEFAULT_LOCKSTEP;
     for c in [&cfgs[0], &cfgs[2]] {
         let (one, a) = validation(&opts.game, c, 2 * lanes, 1)?;
         let (many, b) = validation(&opts.game, c, 2 * lanes, lanes)?;
@@ -372,7 +377,7 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<Row>> {
     }
 
     // RC Task: the pixel environment and the Robustness Test (Static SM, shipped DN).
-    let mut env = crate::rc::RcPixelEnv::new(crate::rc::PixelEnvConfig::default())?;
+    let mut env = deepga::rc::RcPixelEnv::new(deepga::rc::PixelEnvConfig::default())?;
     let mut obs = vec![0f32; env.obs_len()];
     env.reset(1, &mut obs)?;
     let mut t = 0usize;
@@ -394,9 +399,9 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<Row>> {
     });
     let dn = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("configs/rc_task/pre_evolved_dn.json");
-    let agent = crate::rc::config::AgentFile::load(&dn)?;
+    let agent = deepga::rc::config::AgentFile::load(&dn)?;
     let t0 = Instant::now();
-    let r = crate::rc::experiment::robustness_of(&agent.agent, 10_000, agent.step_limit, |_| {})?;
+    let r = deepga::rc::experiment::robustness_of(&agent.agent, 10_000, agent.step_limit, |_| {})?;
     let secs = t0.elapsed().as_secs_f64();
     println!(
         "rc Robustness Test, Static SM, 10,000 worlds on {} threads: {secs:.1} s (target <= 60 s: {}); completion {:.2} %, mean age {:.2}",

@@ -5,15 +5,15 @@
 //! Episode `e` is seeded with `derive(eval_seed, [EVAL, e])`; the default `eval_seed` is
 //! the same for every elite, so two elites are scored on the same episode seeds.
 use crate::config::EnvConfig;
-use crate::elite::{EliteError, EliteFile};
-use crate::eval::{parallel_map, Episode};
-use crate::genome::derive;
+use crate::eval::{make_env, parallel_map, play_random, EvalError, Episode, Worker};
+use crate::genome::elite::EliteFile;
+use crate::seed::{derive, tags};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
+use std::sync::{Arc, Mutex};
 
 /// Default seed of evaluation episodes.
 pub const DEFAULT_EVAL_SEED: u64 = 20_171_218;
-const EVAL_TAG: u64 = 7;
 
 /// Evaluation protocol.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -93,12 +93,12 @@ pub fn protocol_env(env: &EnvConfig, protocol: Protocol) -> (EnvConfig, u64) {
     match env {
         EnvConfig::Atari(a) => {
             let mut a = a.clone();
-            if let Ok(spec) = crate::games::parse_game(&a.game) {
+            if let Ok(spec) = crate::atari::games::parse_game(&a.game) {
                 a.game = spec.rom;
             }
             a.sticky = match protocol {
                 Protocol::Thesis => 0.0,
-                Protocol::V5 => crate::games::V5_STICKY,
+                Protocol::V5 => crate::atari::games::V5_STICKY,
             };
             let cap = a.eval_frame_cap;
             (EnvConfig::Atari(a), cap)
@@ -127,13 +127,29 @@ impl Default for EvalOptions {
             episodes: 30,
             eval_seed: DEFAULT_EVAL_SEED,
             threads: 0,
-            lockstep: crate::eval::DEFAULT_LOCKSTEP,
+            lockstep: crate::config::DEFAULT_LOCKSTEP,
             show_progress: false,
         }
     }
 }
 
 impl EvalOptions {
+    /// Refuses options that would play nothing (before any work starts).
+    pub fn check(&self) -> Result<(), EvalError> {
+        if self.episodes == 0 {
+            return Err(EvalError::Options(
+                "--episodes 0: an evaluation needs at least 1 episode".into(),
+            ));
+        }
+        if !(1..=256).contains(&self.lockstep) {
+            return Err(EvalError::Options(format!(
+                "--lockstep {} must be in 1..=256",
+                self.lockstep
+            )));
+        }
+        Ok(())
+    }
+
     /// Threads to use: `threads`, or one per core when 0, never more than episodes.
     pub fn worker_threads(&self) -> usize {
         let t = if self.threads == 0 {
@@ -150,7 +166,7 @@ impl EvalOptions {
 /// Seeds of the evaluation episodes.
 pub fn episode_seeds(eval_seed: u64, episodes: usize) -> Vec<u64> {
     (0..episodes as u64)
-        .map(|e| derive(eval_seed, &[EVAL_TAG, e]))
+        .map(|e| derive(eval_seed, &[tags::EVALUATION, e]))
         .collect()
 }
 
@@ -160,7 +176,8 @@ pub fn evaluate(
     params: &[f32],
     label: &str,
     opts: &EvalOptions,
-) -> Result<EvalReport, EliteError> {
+) -> Result<EvalReport, EvalError> {
+    opts.check()?;
     tch::set_num_threads(1);
     let (env, cap) = protocol_env(&elite.env, opts.protocol);
     let seeds = episode_seeds(opts.eval_seed, opts.episodes);
@@ -169,7 +186,7 @@ pub fn evaluate(
     // take them all.
     let lanes = opts.lockstep.min(seeds.len().div_ceil(threads)).max(1);
     let mut workers = (0..threads)
-        .map(|_| elite.worker(&env, params, lanes))
+        .map(|_| Worker::for_elite(elite, params, &env, lanes, label))
         .collect::<Result<Vec<_>, _>>()?;
     let bar = opts.show_progress.then(|| {
         let b = ProgressBar::new(opts.episodes as u64);
@@ -183,7 +200,7 @@ pub fn evaluate(
     // counter; results are put back in episode order.
     let next = std::sync::atomic::AtomicUsize::new(0);
     let n = workers.len();
-    let mut played: Vec<(usize, Episode)> = parallel_map(&mut workers, n, None, |w, _| {
+    let mut played: Vec<(usize, Episode)> = parallel_map(&mut workers, n, |w, _| {
         w.play_shared(&seeds, cap, &next, bar.as_ref())
     })?
     .into_iter()
@@ -192,7 +209,7 @@ pub fn evaluate(
     played.sort_by_key(|&(i, _)| i);
     let eps: Vec<Episode> = played.into_iter().map(|(_, e)| e).collect();
     if eps.len() != seeds.len() {
-        return Err(crate::eval::EvalError::Panic.into());
+        return Err(EvalError::Panic);
     }
     if let Some(b) = bar {
         b.finish_and_clear();
@@ -208,56 +225,79 @@ pub fn evaluate(
     ))
 }
 
-/// A deep-GA network as a pixel policy for the RC Task's Robustness Test.
+/// A deep-GA network as a pixel policy for the RC Task's Robustness Test. The policy
+/// interface has no error path, so the first forward-pass error is kept in `failed`
+/// (shared by every copy of the policy) and [`elite_robustness`] returns it: a broken
+/// network fails the test instead of playing action 0.
 struct NetPolicy {
-    net: crate::net::Network,
+    net: crate::nn::Network,
+    failed: Arc<Mutex<Option<String>>>,
+}
+
+impl NetPolicy {
+    fn try_act(&mut self, obs: &[f32]) -> Result<usize, crate::nn::NetError> {
+        let input = self.net.input_mut(0);
+        if input.len() != obs.len() {
+            return Err(crate::nn::NetError::Invalid(format!(
+                "observation of {} values for a network input of {}",
+                obs.len(),
+                input.len()
+            )));
+        }
+        input.copy_from_slice(obs);
+        self.net.forward(1)?;
+        Ok(self.net.action(0))
+    }
 }
 
 impl crate::rc::pixel::PixelPolicy for NetPolicy {
     fn act(&mut self, obs: &[f32]) -> usize {
-        self.net.input_mut(0).copy_from_slice(obs);
-        match self.net.forward(1) {
-            Ok(()) => self.net.action(0),
-            Err(_) => 0,
-        }
+        self.try_act(obs).unwrap_or_else(|e| {
+            if let Ok(mut slot) = self.failed.lock() {
+                slot.get_or_insert_with(|| e.to_string());
+            }
+            0
+        })
     }
 }
 
 /// The RC Task's Robustness Test (10,000 fixed worlds at river width 3) for a deep-GA
-/// elite trained on the pixel RC Task.
+/// elite trained on the pixel RC Task; `label` names the elite in errors.
 pub fn elite_robustness(
     elite: &EliteFile,
     params: &[f32],
     worlds: usize,
-) -> Result<crate::rc::robustness::RobustnessReport, EliteError> {
+    label: &str,
+) -> Result<crate::rc::robustness::RobustnessReport, EvalError> {
+    let elite_err = |msg: String| EvalError::Elite {
+        path: label.to_string(),
+        msg,
+    };
     let EnvConfig::RcPixel(cfg) = &elite.env else {
-        return Err(EliteError::Malformed {
-            path: "<elite>".into(),
-            msg: "the Robustness Test needs an elite trained on the pixel RC Task (env.kind = \"rc_pixel\")".into(),
-        });
+        return Err(elite_err("the Robustness Test needs an elite trained on the pixel RC Task (env.kind = \"rc_pixel\")".into()));
     };
     tch::set_num_threads(1);
+    let failed = Arc::new(Mutex::new(None));
+    let policy = || -> Result<NetPolicy, EvalError> {
+        let mut net = crate::nn::Network::new(&elite.net, elite.io, 1)?;
+        net.params_mut().copy_from_slice(params);
+        Ok(NetPolicy {
+            net,
+            failed: failed.clone(),
+        })
+    };
     // Built once here, so the per-chunk constructors below cannot fail.
-    let check =
-        crate::net::Network::new(&elite.net, elite.io, 1).map_err(crate::eval::EvalError::from)?;
-    crate::rc::pixel::PixelPolicyAgent::new(NetPolicy { net: check }, cfg).map_err(|e| {
-        EliteError::Malformed {
-            path: "<elite>".into(),
-            msg: e.to_string(),
-        }
-    })?;
+    crate::rc::pixel::PixelPolicyAgent::new(policy()?, cfg).map_err(|e| elite_err(e.to_string()))?;
     let make = || {
         tch::set_num_threads(1); // per thread (OpenMP), on each rayon worker
-        let mut net = crate::net::Network::new(&elite.net, elite.io, 1).expect("checked above");
-        net.params_mut().copy_from_slice(params);
-        crate::rc::pixel::PixelPolicyAgent::new(NetPolicy { net }, cfg).expect("checked above")
+        let p = policy().expect("built once above");
+        crate::rc::pixel::PixelPolicyAgent::new(p, cfg).expect("checked above")
     };
-    Ok(crate::rc::robustness::run_robustness(
-        make,
-        worlds,
-        cfg.step_limit,
-        |_| {},
-    ))
+    let report = crate::rc::robustness::run_robustness(make, worlds, cfg.step_limit, |_| {});
+    if let Some(msg) = failed.lock().map_err(|_| EvalError::Panic)?.take() {
+        return Err(elite_err(format!("forward pass failed during the Robustness Test: {msg}")));
+    }
+    Ok(report)
 }
 
 /// A uniform-random policy on an elite's task, protocol and episode seeds: the baseline
@@ -266,34 +306,17 @@ pub fn evaluate_random(
     elite: &EliteFile,
     label: &str,
     opts: &EvalOptions,
-) -> Result<EvalReport, EliteError> {
-    use rand::{RngExt, SeedableRng};
+) -> Result<EvalReport, EvalError> {
+    opts.check()?;
     let (env_cfg, cap) = protocol_env(&elite.env, opts.protocol);
     let seeds = episode_seeds(opts.eval_seed, opts.episodes);
     let threads = opts.worker_threads();
     let mut envs = (0..threads)
-        .map(|_| crate::eval::make_env(&env_cfg))
+        .map(|_| make_env(&env_cfg))
         .collect::<Result<Vec<_>, _>>()?;
-    let eps: Vec<Episode> = parallel_map(&mut envs, seeds.len(), None, |env, i| {
-        let mut rng =
-            rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(derive(seeds[i], &[EVAL_TAG]));
-        let mut obs = vec![0f32; env.obs_len()];
-        env.set_frame_cap(cap);
-        env.reset(seeds[i], &mut obs)?;
-        let (mut ret, mut steps) = (0.0, 0);
-        loop {
-            let s = env.step(rng.random_range(0..env.num_actions()), &mut obs)?;
-            ret += s.reward;
-            steps += 1;
-            if s.done {
-                break;
-            }
-        }
-        Ok(Episode {
-            ret,
-            frames: env.frames(),
-            steps,
-        })
+    let eps: Vec<Episode> = parallel_map(&mut envs, seeds.len(), |env, i| {
+        let policy_seed = derive(seeds[i], &[tags::EVALUATION]);
+        Ok(play_random(env.as_mut(), seeds[i], policy_seed, cap)?)
     })?;
     Ok(EvalReport::new(
         label,
@@ -304,4 +327,41 @@ pub fn evaluate_random(
         seeds,
         &eps,
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::{Arch, IoShape, NetConfig, Network};
+    use crate::rc::pixel::PixelPolicy;
+
+    #[test]
+    fn a_failed_forward_pass_is_kept_not_hidden() {
+        let io = IoShape {
+            channels: 4,
+            height: 84,
+            width: 84,
+            actions: 18,
+        };
+        let failed = Arc::new(Mutex::new(None));
+        let mut p = NetPolicy {
+            net: Network::new(&NetConfig::new(Arch::Small, false), io, 1).unwrap(),
+            failed: failed.clone(),
+        };
+        assert_eq!(p.act(&vec![0.0; 4 * 84 * 84]), 0);
+        assert!(failed.lock().unwrap().is_none(), "a good pass records nothing");
+        p.act(&[0.0; 10]);
+        let msg = failed.lock().unwrap().clone().expect("the error is kept");
+        assert!(msg.contains("observation of 10 values"), "{msg}");
+    }
+
+    #[test]
+    fn zero_episodes_are_refused() {
+        let opts = EvalOptions {
+            episodes: 0,
+            ..Default::default()
+        };
+        let e = opts.check().unwrap_err().to_string();
+        assert!(e.contains("at least 1"), "{e}");
+    }
 }

@@ -18,7 +18,7 @@ use std::path::Path;
 use image::codecs::png::PngEncoder;
 use image::{ExtendedColorType, ImageEncoder};
 
-use super::{write_new, ReportError};
+use super::{write_new, FileError};
 
 /// One RGB video frame, rows top to bottom, 3 bytes per pixel.
 #[derive(Debug, Clone, PartialEq)]
@@ -42,8 +42,8 @@ pub struct Tile {
     pub values: Vec<f32>,
 }
 
-fn image_err(path: &Path, msg: impl Into<String>) -> ReportError {
-    ReportError::Image {
+fn image_err(path: &Path, msg: impl Into<String>) -> FileError {
+    FileError::Encode {
         path: path.to_path_buf(),
         msg: msg.into(),
     }
@@ -62,7 +62,7 @@ pub fn encode_png_rgb(rgb: &[u8], width: u32, height: u32) -> Result<Vec<u8>, St
 ///
 /// All frames must have the same size (at most 65535 x 65535) and `width * height * 3`
 /// bytes; there must be at least one.
-pub fn write_gif(path: &Path, frames: &[RgbFrame], delay_cs: u16) -> Result<(), ReportError> {
+pub fn write_gif(path: &Path, frames: &[RgbFrame], delay_cs: u16) -> Result<(), FileError> {
     let first = frames
         .first()
         .ok_or_else(|| image_err(path, "no frames to write"))?;
@@ -178,7 +178,7 @@ pub fn grid_png(
     cols: usize,
     scale: u32,
     row_labels: Option<&[&str]>,
-) -> Result<(), ReportError> {
+) -> Result<(), FileError> {
     if tiles.is_empty() {
         return Err(image_err(path, "no tiles to draw"));
     }

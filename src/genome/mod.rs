@@ -6,7 +6,13 @@
 //! in the layout's fixed order, from a `Xoshiro256PlusPlus` seeded with `s`
 //! (`rand_distr::StandardNormal`). `init(s)` draws one standard normal per weight (biases
 //! take no draw and are 0), scaled by each tensor's own init scale.
-use crate::net::{Init, Layout};
+use crate::nn::{Init, Layout};
+
+pub mod cache;
+pub mod elite;
+pub mod export;
+
+pub use cache::{build, BuildError, ParamCache, Recipe};
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -74,32 +80,7 @@ pub fn build_params(layout: &Layout, genome: &Genome, sigma: f32, out: &mut [f32
 
 /// FNV-1a hash of the parameters' bit patterns (for golden tests and elite files).
 pub fn param_hash(params: &[f32]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for p in params {
-        for b in p.to_bits().to_le_bytes() {
-            h ^= u64::from(b);
-            h = h.wrapping_mul(0x0000_0100_0000_01b3);
-        }
-    }
-    h
-}
-
-/// SplitMix64 finaliser: a strong 64-bit mix.
-pub fn mix64(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
-}
-
-/// Derives a seed from a root seed and a path of integers (counter-based: any seed of a
-/// run can be computed from its coordinates alone, which makes resume exact).
-pub fn derive(root: u64, path: &[u64]) -> u64 {
-    let mut h = mix64(root);
-    for &p in path {
-        h = mix64(h ^ mix64(p.wrapping_add(0x632b_e59b_d9b4_e019)));
-    }
-    h
+    crate::seed::fnv1a_f32(params)
 }
 
 /// Builds the parameters of many genomes at once, sharing the work of common prefixes:

@@ -1,4 +1,5 @@
-//! The Atari environment under the Deep GA's protocol (`shared/spec/deep-ga.md`).
+//! The Atari environment under the Deep GA's protocol (`docs/atari.md`): [`ale`] is the
+//! FFI to the Arcade Learning Environment, [`games`] the game names and ROMs.
 //!
 //! Preprocessing, in order, for every agent step:
 //! 1. the agent's action (an index into the game's minimal action set) is held for
@@ -17,9 +18,12 @@
 //! are not clipped. The frame cap counts the frames of agent steps (after the reset), so
 //! a 20,000-frame cap is exactly 5,000 steps; `frames()` counts every emulator frame,
 //! reset included, for the GA's budget. Every buffer is allocated once, in `new`.
-use crate::ale::{Ale, AleBuilder, AleError};
-use crate::env::{EnvError, Environment, Step};
-use crate::games::{find_rom, parse_game, rom_dir, GameError};
+pub mod ale;
+pub mod games;
+
+use ale::{Ale, AleBuilder, AleError};
+use crate::environment::{EnvError, Environment, Step};
+use games::{find_rom, parse_game, rom_dir, GameError};
 use rand::{RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use std::path::PathBuf;

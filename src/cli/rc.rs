@@ -8,18 +8,19 @@
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
+use deepga::output::{create_new_dir as create_out_dir, write_atomic};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::rc::agents::{play_world, ModularAgent, WorldResult};
-use crate::rc::config::{AgentFile, ExperimentConfig};
-use crate::rc::experiment::{
+use deepga::rc::agents::{play_world, ModularAgent, WorldResult};
+use deepga::rc::config::{AgentFile, ExperimentConfig};
+use deepga::rc::experiment::{
     evolve_agent, history_csv, robustness_worlds_of, runs_csv, EvolveResult,
     RobustnessDistribution, Table51,
 };
-use crate::rc::render::{growth_picture, landscape_picture, save_png};
-use crate::rc::robustness::{robustness_world, RobustnessReport};
-use crate::rc::world::{world_seed, World, MAX_WIDTH, WORLDS_PER_RUN};
+use deepga::rc::render::{growth_picture, landscape_picture, save_png};
+use deepga::rc::robustness::{robustness_world, RobustnessReport};
+use deepga::rc::world::{world_seed, World, MAX_WIDTH, WORLDS_PER_RUN};
 
 /// Kinds of picture.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -197,26 +198,6 @@ pub fn run(cmd: RcCommand) -> Result<()> {
             &out,
         ),
     }
-}
-
-/// Creates a new output folder; refuses an existing one.
-pub fn create_out_dir(dir: &Path) -> Result<()> {
-    if dir.exists() {
-        bail!(
-            "output folder {} already exists: pass --out NEW_FOLDER or remove it",
-            dir.display()
-        );
-    }
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))
-}
-
-/// Writes `bytes` to `path` through a temporary file and a rename.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    std::fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot rename to {}", path.display()))
 }
 
 fn load_config(path: &Path, o: Overrides) -> Result<ExperimentConfig> {
@@ -452,7 +433,7 @@ fn cmd_robustness(
     step_limit: Option<u32>,
     out: Option<PathBuf>,
 ) -> Result<()> {
-    if !(1..=crate::rc::robustness::ROBUSTNESS_WORLDS).contains(&worlds) {
+    if !(1..=deepga::rc::robustness::ROBUSTNESS_WORLDS).contains(&worlds) {
         bail!("--worlds {worlds} is out of range: expected 1..=10000");
     }
     let file = AgentFile::load(genome)?;
@@ -480,7 +461,7 @@ fn cmd_robustness(
         )?;
         write_atomic(
             &dir.join("worlds.csv"),
-            crate::rc::robustness::worlds_csv(&results).as_bytes(),
+            deepga::rc::robustness::worlds_csv(&results).as_bytes(),
         )?;
         println!("wrote {}", dir.display());
     }
@@ -595,16 +576,16 @@ fn cmd_picture(
     let res = play_world(&mut agent, &mut full, file.step_limit, Some(&mut path));
     let mut world = world0.clone();
     let mut state = world.start_state();
-    crate::rc::agents::RcAgent::reset(&mut agent);
+    deepga::rc::agents::RcAgent::reset(&mut agent);
     for _ in 0..at_step {
-        match crate::rc::agents::RcAgent::act(&mut agent, &world, &state) {
-            crate::rc::agents::AgentAction::Step(mv, act) => {
+        match deepga::rc::agents::RcAgent::act(&mut agent, &world, &state) {
+            deepga::rc::agents::AgentAction::Step(mv, act) => {
                 let o = world.step(&mut state, mv, act, file.step_limit);
-                if o != crate::rc::world::StepOutcome::Continue {
+                if o != deepga::rc::world::StepOutcome::Continue {
                     break;
                 }
             }
-            crate::rc::agents::AgentAction::Stuck => break,
+            deepga::rc::agents::AgentAction::Stuck => break,
         }
     }
     let img = match kind {

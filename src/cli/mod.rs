@@ -1,0 +1,313 @@
+//! The commands, one file per family: [`train`] (train, resume), [`elite`] (play, eval,
+//! compare, viz, export, robustness, games), [`report`] (table, plot), [`rc`] (the RC
+//! Task's modular agents) and [`bench`].
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+use deepga::eval::score::{Protocol, DEFAULT_EVAL_SEED};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+pub mod bench;
+pub mod elite;
+pub mod rc;
+pub mod report;
+pub mod train;
+
+#[derive(Parser)]
+#[command(
+    name = "deepga",
+    version,
+    about = "Deep GA on Atari and the River Crossing Task, with recurrent convolution"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+pub enum Cmd {
+    /// List the installed ROMs; the 12 games of thesis chapter 7 are marked with *.
+    Games,
+    /// Play one episode with a random policy, or with an elite (optionally as a GIF).
+    Play {
+        /// Game name (frostbite, ALE/Frostbite-v5, FrostbiteNoFrameskip-v4); ignored with --elite.
+        #[arg(default_value = "frostbite")]
+        game: String,
+        /// Play this elite instead of a random policy.
+        #[arg(long)]
+        elite: Option<PathBuf>,
+        /// Episode seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Frame cap.
+        #[arg(long, default_value_t = 108_000)]
+        frame_cap: u64,
+        /// Write the episode as a GIF (with --elite).
+        #[arg(long)]
+        gif: Option<PathBuf>,
+        /// Keep one GIF frame every N agent steps.
+        #[arg(long, default_value_t = 1)]
+        every: usize,
+        /// At most this many GIF frames.
+        #[arg(long, default_value_t = 2_500)]
+        max_frames: usize,
+    },
+    /// Activation pictures of an elite: the observation, conv1's maps, the recurrent
+    /// layer's maps after iterations 0, 1, 5, 10 and K (thesis Figures 7.3 to 7.5).
+    Viz {
+        elite: PathBuf,
+        /// Episode seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Agent steps to play before taking the pictures.
+        #[arg(long, default_value_t = 100)]
+        step: u64,
+        /// Output folder (default: next to the elite).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Compare two elites (or two eval JSONs): means, difference, Welch and Mann-Whitney p.
+    Compare {
+        /// Standard elite or its eval JSON.
+        a: PathBuf,
+        /// Recurrent elite or its eval JSON.
+        b: PathBuf,
+        /// Episodes when an elite has to be evaluated.
+        #[arg(long, default_value_t = 30)]
+        episodes: usize,
+        #[arg(long, value_enum, default_value_t = Protocol::Thesis)]
+        protocol: Protocol,
+    },
+    /// The RC Task's Robustness Test for a deep-GA elite trained on the pixel RC Task.
+    Robustness {
+        elite: PathBuf,
+        /// Number of fixed worlds (the test uses 10,000).
+        #[arg(long, default_value_t = 10_000)]
+        worlds: usize,
+    },
+    /// Thesis Table 7.2 from a tree of run folders (text, CSV and Markdown).
+    Table {
+        results: PathBuf,
+        /// Output folder (default: RESULTS/report).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Add the thesis' published numbers.
+        #[arg(long)]
+        published: bool,
+    },
+    /// Thesis Figure 7.2 per game from a tree of run folders (PNG).
+    Plot {
+        results: PathBuf,
+        /// Output folder (default: RESULTS/report).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Seed of the bootstrap.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
+    /// Train with the deep GA. Without CONFIG, the embedded default (a short Frostbite run).
+    Train {
+        /// TOML configuration file (see configs/).
+        config: Option<PathBuf>,
+        /// Override a key, e.g. --set ga.population=64 --set net.recurrent=true.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        overrides: Vec<String>,
+        /// Root folder of run folders.
+        #[arg(long, default_value = "results")]
+        out: PathBuf,
+        /// Exact run folder (default: <out>/<task>-<arch>-<seed>-<time>).
+        #[arg(long)]
+        run_dir: Option<PathBuf>,
+        /// Override the run seed.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Hide progress bars.
+        #[arg(long)]
+        quiet: bool,
+        /// Stop after this many generations (the run can be resumed).
+        #[arg(long)]
+        stop_after: Option<u64>,
+    },
+    /// Continue a run from its checkpoint.
+    Resume {
+        run_dir: PathBuf,
+        #[arg(long)]
+        quiet: bool,
+        #[arg(long)]
+        stop_after: Option<u64>,
+    },
+    /// Export an elite's weights (safetensors, PyTorch layout) and a JSON architecture file.
+    Export {
+        elite: PathBuf,
+        /// Output path without extension (default: next to the elite).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// The River Crossing Task: modular agents, their GA, the Robustness Test, pictures.
+    Rc {
+        #[command(subcommand)]
+        cmd: rc::RcCommand,
+    },
+    /// Measure environment steps, forward passes and end-to-end training throughput.
+    Bench {
+        /// Game to measure on.
+        #[arg(long, default_value = "frostbite")]
+        game: String,
+        /// Agent steps for the environment measurement.
+        #[arg(long, default_value_t = 3000)]
+        steps: usize,
+        /// Forward passes per network.
+        #[arg(long, default_value_t = 300)]
+        forwards: usize,
+        /// Individuals per end-to-end measurement.
+        #[arg(long, default_value_t = 8)]
+        individuals: usize,
+    },
+    /// Score an elite over independent no-op episodes; writes a JSON report.
+    Eval {
+        /// Elite file (a run's elite.json, or one in models/).
+        elite: PathBuf,
+        /// Number of episodes.
+        #[arg(long, default_value_t = 30)]
+        episodes: usize,
+        /// thesis (no sticky actions) or v5 (sticky actions 0.25).
+        #[arg(long, value_enum, default_value_t = Protocol::Thesis)]
+        protocol: Protocol,
+        /// Seed of the episode seeds (the same for every elite by default).
+        #[arg(long, default_value_t = DEFAULT_EVAL_SEED)]
+        eval_seed: u64,
+        /// Worker threads (0 = one per core); never changes the scores.
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Episodes each thread plays in lockstep, batching the forward passes; never
+        /// changes the scores.
+        #[arg(long, default_value_t = deepga::config::DEFAULT_LOCKSTEP)]
+        lockstep: usize,
+        /// Output JSON (default: <elite>.eval-<protocol>.json; never overwritten).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Score a uniform-random policy on the elite's game, protocol and episode seeds
+        /// instead (the baseline); written to <elite>.random-<protocol>.json.
+        #[arg(long)]
+        random: bool,
+    },
+}
+
+/// An error and its causes on one line, each cause once: a cause whose text the
+/// message already contains (a `source` that is also formatted into its parent's
+/// message) is not repeated.
+pub fn one_line(e: &anyhow::Error) -> String {
+    let mut line = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if line.contains(&text) {
+            continue;
+        }
+        if !line.is_empty() {
+            line.push_str(": ");
+        }
+        line.push_str(&text);
+    }
+    line
+}
+
+/// Parses the command line and runs the command.
+pub fn run() -> Result<ExitCode> {
+    match Cli::parse().cmd {
+        Cmd::Games => elite::games()?,
+        Cmd::Play {
+            game,
+            elite,
+            seed,
+            frame_cap,
+            gif,
+            every,
+            max_frames,
+        } => elite::play(game, elite, seed, frame_cap, gif, every, max_frames)?,
+        Cmd::Viz {
+            elite,
+            seed,
+            step,
+            out,
+        } => elite::viz(&elite, seed, step, out)?,
+        Cmd::Compare {
+            a,
+            b,
+            episodes,
+            protocol,
+        } => elite::compare(&a, &b, episodes, protocol)?,
+        Cmd::Robustness { elite, worlds } => elite::robustness(&elite, worlds)?,
+        Cmd::Table {
+            results,
+            out,
+            published,
+        } => report::table(&results, out, published)?,
+        Cmd::Plot { results, out, seed } => report::plot(&results, out, seed)?,
+        Cmd::Train {
+            config,
+            overrides,
+            out,
+            run_dir,
+            seed,
+            quiet,
+            stop_after,
+        } => train::train(config, overrides, &out, run_dir, seed, quiet, stop_after)?,
+        Cmd::Resume {
+            run_dir,
+            quiet,
+            stop_after,
+        } => train::resume(&run_dir, quiet, stop_after)?,
+        Cmd::Export { elite, out } => elite::export(&elite, out)?,
+        Cmd::Rc { cmd } => rc::run(cmd)?,
+        Cmd::Bench {
+            game,
+            steps,
+            forwards,
+            individuals,
+        } => {
+            bench::run(&bench::BenchOptions {
+                game,
+                steps,
+                forwards,
+                individuals,
+            })?;
+        }
+        Cmd::Eval {
+            elite,
+            episodes,
+            protocol,
+            eval_seed,
+            threads,
+            lockstep,
+            out,
+            random,
+        } => elite::eval(elite::EvalArgs {
+            elite,
+            episodes,
+            protocol,
+            eval_seed,
+            threads,
+            lockstep,
+            out,
+            random,
+        })?,
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_cause_already_in_the_message_is_printed_once() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "No such file");
+        let e = anyhow::Error::new(deepga::config::ConfigError::Read {
+            path: "/x.toml".into(),
+            source: io,
+        });
+        assert_eq!(one_line(&e), "cannot read config /x.toml: No such file");
+        let e = anyhow::anyhow!("inner").context("outer");
+        assert_eq!(one_line(&e), "outer: inner");
+    }
+}

@@ -1,0 +1,50 @@
+//! `deepga train` and `deepga resume`.
+use anyhow::{Context, Result};
+use deepga::config::{Config, DEFAULT_CONFIG};
+use deepga::ga::run::RunOptions;
+use std::path::{Path, PathBuf};
+
+/// A new run from CONFIG (or the embedded default) with `--set` overrides.
+pub fn train(
+    config: Option<PathBuf>,
+    mut overrides: Vec<String>,
+    out: &Path,
+    run_dir: Option<PathBuf>,
+    seed: Option<u64>,
+    quiet: bool,
+    stop_after: Option<u64>,
+) -> Result<()> {
+    if let Some(s) = seed {
+        overrides.push(format!("seed={s}"));
+    }
+    let cfg = match &config {
+        Some(p) => Config::load(p, &overrides)?,
+        None => Config::from_str_with(DEFAULT_CONFIG, "<embedded default>", &overrides)?,
+    };
+    install_ctrlc();
+    let opts = RunOptions { quiet, stop_after };
+    let dir = deepga::ga::run::train(cfg, out, run_dir.as_deref(), &opts)?;
+    println!("run folder: {}", dir.display());
+    Ok(())
+}
+
+/// Continues a run folder.
+pub fn resume(run_dir: &Path, quiet: bool, stop_after: Option<u64>) -> Result<()> {
+    install_ctrlc();
+    deepga::ga::run::resume(run_dir, &RunOptions { quiet, stop_after })
+        .with_context(|| format!("resuming {}", run_dir.display()))
+}
+
+/// Ctrl-C stops after the current generation's checkpoint; a second one exits at once.
+fn install_ctrlc() {
+    let installed = ctrlc::set_handler(|| {
+        if deepga::ga::STOP.swap(true, std::sync::atomic::Ordering::SeqCst) {
+            eprintln!("second Ctrl-C: exiting now (the last checkpoint is intact)");
+            std::process::exit(130);
+        }
+        eprintln!("Ctrl-C: stopping after this generation's checkpoint (press again to exit now)");
+    });
+    if let Err(e) = installed {
+        eprintln!("warning: Ctrl-C will end the run at once ({e}); the last checkpoint stays intact");
+    }
+}

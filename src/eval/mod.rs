@@ -1,0 +1,130 @@
+//! Playing episodes with networks: the evaluator interface, the workers, the scoring
+//! protocols and the pictures made from play.
+//!
+//! The GA hands an [`Evaluator`] one [`Batch`] at a time: a *pool* of genomes and a list
+//! of [`Job`]s. A job names how to build one individual's parameters (a
+//! [`Recipe`] over the pool) and the seeds of the episodes it plays. Results come back
+//! in job order, whatever the completion order, so the number of threads (or machines)
+//! never changes a run. [`LocalEvaluator`] plays on this machine's threads; a remote
+//! evaluator holds the same kind of parameter cache on each worker, rebuilt from the
+//! pool's seed chains.
+//!
+//! - [`worker`]: one network and its environments; lockstep play of a job's episodes.
+//! - [`local`]: the threaded evaluator and [`local::parallel_map`].
+//! - [`score`]: scoring a finished elite under a protocol (`deepga eval`).
+//! - [`media`]: GIFs of an elite playing and activation pictures of its network.
+use crate::environment::EnvError;
+use crate::genome::{BuildError, Genome, Recipe};
+use crate::nn::{Layout, NetError};
+use std::sync::Arc;
+
+pub mod local;
+pub mod media;
+pub mod score;
+pub mod worker;
+
+pub use local::{parallel_map, LocalEvaluator};
+pub use worker::{io_shape, make_env, play_random, Worker};
+
+/// One individual and the episodes it plays.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Job {
+    pub recipe: Recipe,
+    pub episode_seeds: Vec<u64>,
+    /// Frame cap of these episodes (agent-step frames; 0 = none).
+    pub frame_cap: u64,
+}
+
+/// Which phase of a generation a batch belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Phase {
+    /// Every individual's training episodes (recipes over the parents).
+    Train,
+    /// The elite candidates' validation episodes (recipes over the candidates).
+    Validate,
+}
+
+impl Phase {
+    pub fn label(self) -> &'static str {
+        match self {
+            Phase::Train => "train",
+            Phase::Validate => "validate",
+        }
+    }
+}
+
+/// What the GA asks to be played: jobs whose recipes refer to `pool`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Batch {
+    pub generation: u64,
+    pub phase: Phase,
+    /// Mutation power of the recipes' mutations.
+    pub sigma: f32,
+    /// The genomes `Recipe::Mutate { parent }` and `Recipe::Cached` index.
+    pub pool: Vec<Genome>,
+    pub jobs: Vec<Job>,
+}
+
+/// What one episode gave.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Episode {
+    pub ret: f64,
+    /// Emulator frames, reset included.
+    pub frames: u64,
+    pub steps: u64,
+}
+
+/// Called once per finished job with its episodes (progress bars, frame counters).
+pub type OnJob<'a> = &'a (dyn Fn(&[Episode]) + Sync);
+
+/// Errors while evaluating.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    #[error(transparent)]
+    Net(#[from] NetError),
+    #[error(transparent)]
+    Build(#[from] BuildError),
+    #[error("cannot create environment: {0}")]
+    Make(String),
+    #[error("{path}: {msg}")]
+    Elite { path: String, msg: String },
+    #[error("an evaluation worker panicked")]
+    Panic,
+    #[error("stopped by the observer")]
+    Stop,
+    #[error("{0}")]
+    Options(String),
+    #[error("{0}")]
+    Remote(String),
+}
+
+/// Plays batches; results are in job order, one `Vec<Episode>` per job.
+pub trait Evaluator {
+    fn evaluate(&mut self, batch: &Batch, on_job: OnJob) -> Result<Vec<Vec<Episode>>, EvalError>;
+    /// The parameters of a genome of the last batch's pool (or of the one before), built
+    /// from its chain if it is not cached.
+    fn params(&mut self, genome: &Genome, sigma: f32) -> Result<Arc<Vec<f32>>, EvalError>;
+    /// The parameter layout of the networks this evaluator runs.
+    fn layout(&self) -> &Layout;
+    /// A short description for the run's header line (threads, workers).
+    fn describe(&self) -> String;
+}
+
+/// Splits `len` episodes into the fewest runs of at most `lockstep` that number at least
+/// `min_parts` (when there are that many episodes), of nearly equal sizes, in order.
+pub fn lockstep_chunks(
+    len: usize,
+    lockstep: usize,
+    min_parts: usize,
+) -> Vec<std::ops::Range<usize>> {
+    if len == 0 {
+        return Vec::new();
+    }
+    let parts = len.div_ceil(lockstep.max(1)).max(min_parts).min(len);
+    (0..parts)
+        .map(|p| p * len / parts..(p + 1) * len / parts)
+        .collect()
+}

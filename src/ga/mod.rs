@@ -1,0 +1,347 @@
+//! The deep GA of Such et al. (2017) as ask/tell: [`Ga::ask`] returns the next batch of
+//! jobs, [`Ga::tell`] takes their results and advances the state. The GA does no I/O,
+//! draws no progress bars and knows nothing of libtorch or ALE: the run loop
+//! ([`run`]) drives it with an [`Evaluator`](crate::eval::Evaluator), and a test can
+//! drive it with a synthetic one.
+//!
+//! Each generation is two batches (`docs/deep-ga.md`):
+//! 1. **train**: every individual plays its training episodes (fitness = mean return);
+//!    generation 0 is N fresh genomes, later ones are the elite unchanged (individual 0)
+//!    plus N - 1 children of parents drawn uniformly from the top T;
+//! 2. **validate**: the elite candidates (the previous elite first, then the best of this
+//!    generation) play the validation episodes; the best mean becomes the elite (ties
+//!    keep the earlier candidate, so the previous elite wins a tie).
+//!
+//! The next parents are the elite plus the best T - 1 others. Ranking ties go to the
+//! lower index and NaN ranks last. Every seed is derived from the run seed and its
+//! coordinates ([`crate::seed`]), so the checkpoint's "RNG state" is the generation.
+use crate::config::Config;
+use crate::eval::{lockstep_chunks, Batch, Episode, Job, Phase};
+use crate::genome::{Genome, Recipe};
+use crate::seed::{derive, tags};
+use std::sync::atomic::{AtomicBool, Ordering};
+
+pub mod checkpoint;
+pub mod log;
+pub mod run;
+
+pub use checkpoint::{Elite, GaState, CHECKPOINT_VERSION};
+pub use log::{GenerationLog, LOG_COLUMNS};
+
+/// Errors of the GA's bookkeeping.
+#[derive(Debug, thiserror::Error)]
+pub enum GaError {
+    #[error("{phase} batch of generation {generation}: {got} results for {expected} jobs")]
+    ResultCount {
+        phase: &'static str,
+        generation: u64,
+        expected: usize,
+        got: usize,
+    },
+    #[error("a validation job of generation {0} returned no episode")]
+    NoEpisodes(u64),
+}
+
+/// Sorts indices by fitness, best first; ties go to the lower index; NaN ranks last.
+pub fn rank(fitness: &[f64]) -> Vec<usize> {
+    let mut idx: Vec<usize> = (0..fitness.len()).collect();
+    let key = |i: usize| {
+        if fitness[i].is_nan() {
+            f64::NEG_INFINITY
+        } else {
+            fitness[i]
+        }
+    };
+    idx.sort_by(|&a, &b| key(b).total_cmp(&key(a)).then(a.cmp(&b)));
+    idx
+}
+
+fn mean(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        0.0
+    } else {
+        v.iter().sum::<f64>() / v.len() as f64
+    }
+}
+
+fn median(v: &[f64]) -> f64 {
+    let mut s: Vec<f64> = v.to_vec();
+    s.sort_by(|a, b| a.total_cmp(b));
+    let n = s.len();
+    if n == 0 {
+        0.0
+    } else if n % 2 == 1 {
+        s[n / 2]
+    } else {
+        (s[n / 2 - 1] + s[n / 2]) / 2.0
+    }
+}
+
+/// What the training batch gave, kept until the validation results arrive.
+#[derive(Debug, Clone)]
+struct Trained {
+    genomes: Vec<Genome>,
+    fitness: Vec<f64>,
+    order: Vec<usize>,
+    /// Elite candidates, as indices of the generation.
+    candidates: Vec<usize>,
+    frames: u64,
+}
+
+/// The deep GA's state machine between batches.
+#[derive(Debug, Clone)]
+pub struct Ga {
+    state: GaState,
+    trained: Option<Trained>,
+}
+
+impl Ga {
+    /// A fresh run (`GaState::new`) or one resumed from a checkpoint.
+    pub fn new(state: GaState) -> Self {
+        Self {
+            state,
+            trained: None,
+        }
+    }
+
+    /// The state after the last finished generation.
+    pub fn state(&self) -> &GaState {
+        &self.state
+    }
+
+    /// Adds wall-clock seconds to the state (informational; the run loop measures them).
+    pub fn add_wall_seconds(&mut self, seconds: f64) {
+        self.state.wall_seconds += seconds;
+    }
+
+    /// Whether the frame budget or the generation cap is reached (checked between
+    /// generations: a generation once started is finished).
+    pub fn finished(&self) -> bool {
+        self.trained.is_none() && self.state.finished()
+    }
+
+    /// The phase the next batch belongs to.
+    pub fn phase(&self) -> Phase {
+        match self.trained {
+            None => Phase::Train,
+            Some(_) => Phase::Validate,
+        }
+    }
+
+    fn config(&self) -> &Config {
+        &self.state.config
+    }
+
+    /// Genomes of the current generation and how to build each from the parents.
+    fn population(&self) -> (Vec<Genome>, Vec<Recipe>) {
+        let cfg = self.config();
+        let (n, seed, g) = (cfg.ga.population, cfg.seed, self.state.generation);
+        let parents = &self.state.parents;
+        let mut genomes = Vec::with_capacity(n);
+        let mut recipes = Vec::with_capacity(n);
+        if parents.is_empty() {
+            for i in 0..n {
+                let s0 = derive(seed, &[tags::INIT, 0, i as u64]);
+                genomes.push(Genome::new(s0));
+                recipes.push(Recipe::Init(s0));
+            }
+        } else {
+            genomes.push(parents[0].clone());
+            recipes.push(Recipe::Cached(0));
+            let t = parents.len() as u64;
+            for i in 1..n {
+                let parent = (derive(seed, &[tags::PARENT, g, i as u64]) % t) as usize;
+                let ms = derive(seed, &[tags::MUTATION, g, i as u64]);
+                genomes.push(parents[parent].child(ms));
+                recipes.push(Recipe::Mutate { parent, seed: ms });
+            }
+        }
+        (genomes, recipes)
+    }
+
+    /// Validation episodes of one candidate, split into runs a worker plays in lockstep.
+    fn validation_runs(&self) -> Vec<std::ops::Range<usize>> {
+        let ga = &self.config().ga;
+        lockstep_chunks(ga.validation_episodes, ga.lockstep, 1)
+    }
+
+    /// The next batch to evaluate: the training batch of the current generation, or,
+    /// once its results are told, the validation batch of its elite candidates.
+    pub fn ask(&self) -> Batch {
+        let cfg = self.config();
+        let g = self.state.generation;
+        let cap = cfg.env.train_frame_cap();
+        match &self.trained {
+            None => {
+                let (_, recipes) = self.population();
+                let jobs = recipes
+                    .into_iter()
+                    .enumerate()
+                    .map(|(i, recipe)| Job {
+                        recipe,
+                        episode_seeds: (0..cfg.ga.training_episodes as u64)
+                            .map(|e| derive(cfg.seed, &[tags::TRAIN, g, i as u64, e]))
+                            .collect(),
+                        frame_cap: cap,
+                    })
+                    .collect();
+                Batch {
+                    generation: g,
+                    phase: Phase::Train,
+                    sigma: cfg.ga.sigma,
+                    pool: self.state.parents.clone(),
+                    jobs,
+                }
+            }
+            Some(t) => {
+                let runs = self.validation_runs();
+                let jobs = t
+                    .candidates
+                    .iter()
+                    .enumerate()
+                    .flat_map(|(k, &i)| {
+                        runs.iter().map(move |r| Job {
+                            recipe: Recipe::Cached(k),
+                            episode_seeds: r
+                                .clone()
+                                .map(|e| {
+                                    derive(cfg.seed, &[tags::VALIDATION, g, i as u64, e as u64])
+                                })
+                                .collect(),
+                            frame_cap: cap,
+                        })
+                    })
+                    .collect();
+                Batch {
+                    generation: g,
+                    phase: Phase::Validate,
+                    sigma: cfg.ga.sigma,
+                    pool: t.candidates.iter().map(|&i| t.genomes[i].clone()).collect(),
+                    jobs,
+                }
+            }
+        }
+    }
+
+    /// Takes the results of the batch [`Ga::ask`] returned (one entry per job, in job
+    /// order). After a validation batch the generation is finished: the state moves on
+    /// and its log row is returned (timing columns zero: the caller measures them).
+    pub fn tell(&mut self, results: Vec<Vec<Episode>>) -> Result<Option<GenerationLog>, GaError> {
+        let batch_len = match &self.trained {
+            None => self.config().ga.population,
+            Some(t) => t.candidates.len() * self.validation_runs().len(),
+        };
+        let phase = self.phase();
+        if results.len() != batch_len {
+            return Err(GaError::ResultCount {
+                phase: phase.label(),
+                generation: self.state.generation,
+                expected: batch_len,
+                got: results.len(),
+            });
+        }
+        let frames: u64 = results.iter().flatten().map(|e| e.frames).sum();
+        match self.trained.take() {
+            None => {
+                self.trained = Some(self.trained_from(results, frames));
+                Ok(None)
+            }
+            Some(t) => self.finish_generation(t, results, frames).map(Some),
+        }
+    }
+
+    fn trained_from(&self, results: Vec<Vec<Episode>>, frames: u64) -> Trained {
+        let (genomes, _) = self.population();
+        let fitness: Vec<f64> = results
+            .iter()
+            .map(|eps| mean(&eps.iter().map(|e| e.ret).collect::<Vec<_>>()))
+            .collect();
+        let order = rank(&fitness);
+        // The previous elite (individual 0) first, then the best of this generation.
+        let want = self.config().ga.elite_candidates;
+        let mut candidates: Vec<usize> = Vec::with_capacity(want);
+        if !self.state.parents.is_empty() {
+            candidates.push(0);
+        }
+        for &i in &order {
+            if candidates.len() >= want {
+                break;
+            }
+            if !candidates.contains(&i) {
+                candidates.push(i);
+            }
+        }
+        Trained {
+            genomes,
+            fitness,
+            order,
+            candidates,
+            frames,
+        }
+    }
+
+    fn finish_generation(
+        &mut self,
+        t: Trained,
+        results: Vec<Vec<Episode>>,
+        frames: u64,
+    ) -> Result<GenerationLog, GaError> {
+        let g = self.state.generation;
+        let runs = self.validation_runs().len();
+        let scores: Vec<Vec<f64>> = results
+            .chunks(runs)
+            .map(|c| c.iter().flatten().map(|e| e.ret).collect())
+            .collect();
+        if scores.iter().any(|s| s.is_empty()) {
+            return Err(GaError::NoEpisodes(g));
+        }
+        let means: Vec<f64> = scores.iter().map(|s| mean(s)).collect();
+        let best = rank(&means)[0];
+        let elite_i = t.candidates[best];
+        let elite = Elite {
+            genome: t.genomes[elite_i].clone(),
+            generation: g,
+            individual: elite_i,
+            validation_mean: means[best],
+            validation_scores: scores[best].clone(),
+        };
+        // Parents of the next generation: the elite, then the best others.
+        let truncation = self.config().ga.truncation;
+        let mut parents = vec![elite_i];
+        for &i in &t.order {
+            if parents.len() >= truncation {
+                break;
+            }
+            if i != elite_i {
+                parents.push(i);
+            }
+        }
+        let frames = t.frames + frames;
+        let s = &mut self.state;
+        s.parents = parents.iter().map(|&i| t.genomes[i].clone()).collect();
+        s.frames += frames;
+        s.generation += 1;
+        let log = GenerationLog {
+            generation: g,
+            frames: s.frames,
+            elite_validation_mean: elite.validation_mean,
+            elite_individual: elite_i,
+            elite_mutations: elite.genome.mutations(),
+            train_best: t.fitness[t.order[0]],
+            train_mean: mean(&t.fitness),
+            train_median: median(&t.fitness),
+            wall_seconds: 0.0,
+            frames_per_second: 0.0,
+        };
+        s.elite = Some(elite);
+        Ok(log)
+    }
+}
+
+/// Set by Ctrl-C: the run stops after the current generation's checkpoint.
+pub static STOP: AtomicBool = AtomicBool::new(false);
+
+/// Whether a stop was requested.
+pub fn stop_requested() -> bool {
+    STOP.load(Ordering::SeqCst)
+}

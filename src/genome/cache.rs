@@ -1,0 +1,142 @@
+//! Building individuals from a pool of genomes whose parameters are cached.
+//!
+//! The GA names each individual of a batch by a [`Recipe`] over the batch's *pool* (the
+//! genomes its recipes refer to: the parents while training, the elite candidates while
+//! validating). An evaluator holds a [`ParamCache`]: the parameter vectors of the pool,
+//! built from the previous pool by one mutation each where the parent is cached (as the
+//! Deep GA's code caches its parents), and by replaying seed chains otherwise (a resumed
+//! run, a worker that joins late). Both paths give the same bits.
+use super::{build_many, init_params, mutate, Genome, Layout};
+use rayon::prelude::*;
+use std::collections::HashMap;
+use std::sync::Arc;
+
+/// How to build an individual's parameters from a pool.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Recipe {
+    /// `init(s0)`: a generation-0 individual.
+    Init(u64),
+    /// Pool member `parent` plus one mutation with `seed`.
+    Mutate { parent: usize, seed: u64 },
+    /// Pool member `index` unchanged.
+    Cached(usize),
+}
+
+/// Errors building parameters.
+#[derive(Debug, thiserror::Error)]
+pub enum BuildError {
+    #[error("recipe refers to pool member {0}, but the pool holds {1}")]
+    BadParent(usize, usize),
+    #[error("a genome has an empty seed chain (a genome holds at least its initial seed)")]
+    EmptyChain,
+}
+
+/// Builds a recipe's parameters into `out` from the pool's parameter vectors.
+pub fn build(
+    recipe: Recipe,
+    layout: &Layout,
+    pool: &[Arc<Vec<f32>>],
+    sigma: f32,
+    out: &mut [f32],
+) -> Result<(), BuildError> {
+    let member = |i: usize| pool.get(i).ok_or(BuildError::BadParent(i, pool.len()));
+    match recipe {
+        Recipe::Init(s0) => init_params(layout, s0, out),
+        Recipe::Mutate { parent, seed } => {
+            out.copy_from_slice(member(parent)?);
+            mutate(seed, sigma, out);
+        }
+        Recipe::Cached(i) => out.copy_from_slice(member(i)?),
+    }
+    Ok(())
+}
+
+/// Parameter vectors keyed by seed chain.
+///
+/// [`ParamCache::prepare`] keeps the vectors of the pool it was given and of the pool
+/// before it, and drops the rest: the previous pool is where the next one's parents are
+/// (training parents -> validation candidates -> next parents). At most two pools and
+/// the vectors being built are alive at once.
+pub struct ParamCache {
+    layout: Layout,
+    map: HashMap<Vec<u64>, Arc<Vec<f32>>>,
+    previous: Vec<Vec<u64>>,
+}
+
+impl ParamCache {
+    pub fn new(layout: Layout) -> Self {
+        Self {
+            layout,
+            map: HashMap::new(),
+            previous: Vec::new(),
+        }
+    }
+
+    pub fn layout(&self) -> &Layout {
+        &self.layout
+    }
+
+    /// The vectors of `pool`, in pool order, building the missing ones: from a cached
+    /// parent by one mutation (in parallel), else by replaying the chains (sharing their
+    /// common prefixes).
+    pub fn prepare(
+        &mut self,
+        pool: &[Genome],
+        sigma: f32,
+    ) -> Result<Vec<Arc<Vec<f32>>>, BuildError> {
+        if pool.iter().any(|g| g.seeds.is_empty()) {
+            return Err(BuildError::EmptyChain);
+        }
+        let mut missing: Vec<&Genome> = Vec::new();
+        for g in pool {
+            if !self.map.contains_key(&g.seeds) && !missing.contains(&g) {
+                missing.push(g);
+            }
+        }
+        let (children, orphans): (Vec<&Genome>, Vec<&Genome>) =
+            missing.into_iter().partition(|g| {
+                g.seeds.len() > 1 && self.map.contains_key(&g.seeds[..g.seeds.len() - 1])
+            });
+        let (layout, map) = (&self.layout, &self.map);
+        let built: Vec<(Vec<u64>, Arc<Vec<f32>>)> = children
+            .par_iter()
+            .map(|g| {
+                let (last, parent) = g.seeds.split_last().expect("a child has seeds");
+                let mut v = map[parent].as_ref().clone();
+                debug_assert_eq!(v.len(), layout.total());
+                mutate(*last, sigma, &mut v);
+                (g.seeds.clone(), Arc::new(v))
+            })
+            .collect();
+        self.map.extend(built);
+        let orphans: Vec<Genome> = orphans.into_iter().cloned().collect();
+        for (g, v) in orphans.iter().zip(build_many(&self.layout, &orphans, sigma)) {
+            self.map.insert(g.seeds.clone(), Arc::new(v));
+        }
+        let out: Vec<Arc<Vec<f32>>> = pool.iter().map(|g| self.map[&g.seeds].clone()).collect();
+        let current: Vec<Vec<u64>> = pool.iter().map(|g| g.seeds.clone()).collect();
+        let previous = std::mem::replace(&mut self.previous, current);
+        let keep = &self.previous;
+        self.map
+            .retain(|k, _| keep.contains(k) || previous.contains(k));
+        Ok(out)
+    }
+
+    /// The cached vector of `genome`, or `None`.
+    pub fn get(&self, genome: &Genome) -> Option<Arc<Vec<f32>>> {
+        self.map.get(&genome.seeds).cloned()
+    }
+
+    /// The vector of `genome`: cached, or built by replaying its chain (not cached).
+    pub fn get_or_build(&self, genome: &Genome, sigma: f32) -> Result<Arc<Vec<f32>>, BuildError> {
+        if let Some(v) = self.get(genome) {
+            return Ok(v);
+        }
+        if genome.seeds.is_empty() {
+            return Err(BuildError::EmptyChain);
+        }
+        let mut v = vec![0f32; self.layout.total()];
+        super::build_params(&self.layout, genome, sigma, &mut v);
+        Ok(Arc::new(v))
+    }
+}

@@ -1,0 +1,146 @@
+//! Everything deepga writes goes through here: atomic writes (a reader, or a run
+//! resumed after SIGKILL, sees the old file or the new one, never half), never-overwrite
+//! writes, fresh folders, appended log lines, UTC timestamps; [`images`] encodes PNG and
+//! GIF pictures.
+use std::io::Write;
+
+pub mod images;
+use std::path::{Path, PathBuf};
+
+/// Errors writing output files.
+#[derive(Debug, thiserror::Error)]
+pub enum FileError {
+    #[error("cannot write {}: {source} (choose a writable folder with --out)", path.display())]
+    Write {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{} already exists: nothing was overwritten (remove it or choose another --out)", .0.display())]
+    Exists(PathBuf),
+    #[error("cannot read {}: {source}", path.display())]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{}: {msg}", path.display())]
+    Encode { path: PathBuf, msg: String },
+}
+
+/// A temporary name beside `path`, unique to this process and call.
+fn temp_path(path: &Path) -> PathBuf {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static COUNT: AtomicU64 = AtomicU64::new(0);
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(format!(
+        ".{}.{}.tmp",
+        std::process::id(),
+        COUNT.fetch_add(1, Ordering::Relaxed)
+    ));
+    path.with_file_name(name)
+}
+
+fn write_synced(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let mut f = std::fs::File::create(path)?;
+    f.write_all(bytes)?;
+    f.sync_all()
+}
+
+/// Writes `bytes` to `path` through a temporary file, fsync and a rename, so a reader
+/// (or a resumed run after SIGKILL) sees either the old file or the new one, never half.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), FileError> {
+    let err = |source| FileError::Write {
+        path: path.to_path_buf(),
+        source,
+    };
+    let tmp = temp_path(path);
+    if let Err(e) = write_synced(&tmp, bytes) {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(err(e));
+    }
+    std::fs::rename(&tmp, path).map_err(err)
+}
+
+/// Writes a new file, refusing to replace an existing one: the bytes go to a temporary
+/// file, which is then hard-linked to `path` (the link fails if `path` exists, so two
+/// writers racing for one name never overwrite each other) and removed.
+pub fn write_new(path: &Path, bytes: &[u8]) -> Result<(), FileError> {
+    if path.exists() {
+        return Err(FileError::Exists(path.to_path_buf()));
+    }
+    let tmp = temp_path(path);
+    write_synced(&tmp, bytes).map_err(|source| FileError::Write {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let placed = match std::fs::hard_link(&tmp, path) {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists || path.exists() => {
+            Err(FileError::Exists(path.to_path_buf()))
+        }
+        // A filesystem without hard links: rename, after the check above.
+        Err(_) => std::fs::rename(&tmp, path).map_err(|source| FileError::Write {
+            path: path.to_path_buf(),
+            source,
+        }),
+    };
+    let _ = std::fs::remove_file(&tmp);
+    placed
+}
+
+/// Appends one line to an existing file and syncs it.
+pub fn append_line(path: &Path, line: &str) -> Result<(), FileError> {
+    let err = |source| FileError::Write {
+        path: path.to_path_buf(),
+        source,
+    };
+    let mut f = std::fs::OpenOptions::new()
+        .append(true)
+        .open(path)
+        .map_err(err)?;
+    writeln!(f, "{line}").map_err(err)?;
+    f.sync_data().map_err(err)
+}
+
+/// Creates a fresh folder (its parents too); refuses an existing one.
+pub fn create_new_dir(path: &Path) -> Result<(), FileError> {
+    if path.exists() {
+        return Err(FileError::Exists(path.to_path_buf()));
+    }
+    std::fs::create_dir_all(path).map_err(|source| FileError::Write {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Reads a whole file as text.
+pub fn read_text(path: &Path) -> Result<String, FileError> {
+    std::fs::read_to_string(path).map_err(|source| FileError::Read {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// UTC time as `YYYYmmdd-HHMMSS`.
+pub fn timestamp() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    let (days, rem) = (secs / 86_400, secs % 86_400);
+    // Civil-from-days (Howard Hinnant's algorithm).
+    let z = days as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!(
+        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}",
+        rem / 3600,
+        (rem / 60) % 60,
+        rem % 60
+    )
+}
