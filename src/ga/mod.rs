@@ -42,17 +42,17 @@ pub enum GaError {
     NoEpisodes(u64),
 }
 
-/// Sorts indices by fitness, best first; ties go to the lower index; NaN ranks last.
+/// Sorts indices by fitness, best first; ties go to the lower index; NaN (a failed
+/// evaluation) ranks after every number, minus infinity included.
 pub fn rank(fitness: &[f64]) -> Vec<usize> {
     let mut idx: Vec<usize> = (0..fitness.len()).collect();
-    let key = |i: usize| {
-        if fitness[i].is_nan() {
-            f64::NEG_INFINITY
-        } else {
-            fitness[i]
-        }
-    };
-    idx.sort_by(|&a, &b| key(b).total_cmp(&key(a)).then(a.cmp(&b)));
+    idx.sort_by(|&a, &b| {
+        let (x, y) = (fitness[a], fitness[b]);
+        x.is_nan()
+            .cmp(&y.is_nan())
+            .then_with(|| if x.is_nan() { std::cmp::Ordering::Equal } else { y.total_cmp(&x) })
+            .then(a.cmp(&b))
+    });
     idx
 }
 
