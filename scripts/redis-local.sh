@@ -11,6 +11,12 @@
 #                password in clear text over the network unless you add TLS (see
 #                scripts/slurm/deepga-cluster.sbatch); use it only on a trusted cluster network.
 #
+# `start` and `status` print the connection settings on stdout (logs go to stderr), so
+#   eval "$(scripts/redis-local.sh start)"
+# sets DEEPGA_REDIS_URL (redis://deepga@127.0.0.1:6390, no password in it) and
+# DEEPGA_REDIS_PASSWORD_FILE for `deepga train --redis` / `deepga worker --redis`.
+# `stop` and `status` need the same --port/--dir (and --bind) as `start`.
+#
 # Security: a random password is made once (DIR/password, mode 0600, reused by later
 # starts; delete it to rotate). The ACL file (mode 0600, holds only its SHA-256)
 # disables the `default` user and lets user `deepga` reach keys `deepga:*` only,
@@ -22,7 +28,7 @@ set -euo pipefail
 
 log() { printf 'redis-local: %s\n' "$*" >&2; }
 die() { printf 'redis-local: error: %s\n' "$*" >&2; exit 1; }
-usage() { sed -n '5,12s/^# \{0,1\}//p' "$0" >&2; exit 2; }
+usage() { sed -n '5,19s/^# \{0,1\}//p' "$0" >&2; exit 2; }
 
 cmd=${1:-}
 [ -n "$cmd" ] || usage
@@ -43,7 +49,7 @@ while [ $# -gt 0 ]; do
   esac
 done
 case "$port" in ''|*[!0-9]*) die "--port needs a number, got '$port'" ;; esac
-[ "$port" -ge 1 ] && [ "$port" -le 65535 ] || die "--port out of range: $port"
+if [ "$port" -lt 1 ] || [ "$port" -gt 65535 ]; then die "--port out of range: $port"; fi
 
 umask 077
 mkdir -p "$dir"

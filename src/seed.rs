@@ -10,8 +10,8 @@
 //!
 //! The mixing function is SplitMix64's output function (Steele, Lea & Flood 2014), taken
 //! from `rand_xoshiro`; hashes are FNV-1a 64 from the `fnv` crate.
-use rand::SeedableRng;
 use rand::Rng;
+use rand::SeedableRng;
 use rand_xoshiro::SplitMix64;
 use std::hash::Hasher;
 

@@ -129,3 +129,112 @@ fn tempdir(tag: &str) -> std::path::PathBuf {
     std::fs::create_dir_all(&d).unwrap();
     d
 }
+
+/// A shipped elite copied into a fresh folder (so nothing beside the original is written).
+fn elite_copy(tag: &str) -> std::path::PathBuf {
+    let dir = tempdir(tag);
+    let src = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("models/frostbite-small-standard.json");
+    let dst = dir.join("elite.json");
+    std::fs::copy(src, &dst).unwrap();
+    dst
+}
+
+#[test]
+fn eval_of_zero_episodes_is_refused_before_any_work() {
+    let elite = elite_copy("eval0");
+    let out = elite.with_file_name("report.json");
+    let (code, err) = deepga(
+        &[
+            "eval",
+            elite.to_str().unwrap(),
+            "--episodes",
+            "0",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        None,
+    );
+    one_line_error(code, &err, "--episodes 0");
+    assert!(!out.exists(), "nothing is written");
+}
+
+#[test]
+fn a_missing_config_prints_its_cause_once() {
+    let (code, err) = deepga(&["train", "/nonexistent/x.toml"], None);
+    one_line_error(code, &err, "/nonexistent/x.toml");
+    assert_eq!(err.matches("No such file or directory").count(), 1, "{err}");
+}
+
+#[test]
+fn a_malformed_eval_json_is_reported_not_swallowed() {
+    let dir = tempdir("compare");
+    let bad = dir.join("bad.eval.json");
+    std::fs::write(&bad, r#"{"scores": "many"}"#).unwrap();
+    let elite = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("models/frostbite-small-standard.eval-thesis.json");
+    let (code, err) = deepga(
+        &["compare", bad.to_str().unwrap(), elite.to_str().unwrap()],
+        None,
+    );
+    one_line_error(code, &err, "bad.eval.json");
+    assert!(
+        !err.contains("elite file"),
+        "the eval error, not an elite error: {err}"
+    );
+}
+
+#[test]
+fn errors_about_an_elite_name_its_path() {
+    let elite = elite_copy("robust");
+    let (code, err) = deepga(
+        &["robustness", elite.to_str().unwrap(), "--worlds", "3"],
+        None,
+    );
+    one_line_error(code, &err, elite.to_str().unwrap());
+    assert!(!err.contains("<elite>"), "{err}");
+}
+
+#[test]
+fn export_without_out_writes_beside_the_elite() {
+    let elite = elite_copy("export");
+    let before = std::fs::read(&elite).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_deepga"))
+        .args(["export", elite.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(elite.with_file_name("elite.export.safetensors").is_file());
+    assert!(elite.with_file_name("elite.export.json").is_file());
+    assert_eq!(
+        std::fs::read(&elite).unwrap(),
+        before,
+        "the elite is untouched"
+    );
+    // A second export refuses to overwrite.
+    let (code, err) = deepga(&["export", elite.to_str().unwrap()], None);
+    one_line_error(code, &err, "already exists");
+}
+
+#[test]
+fn a_checkpoint_with_an_empty_seed_chain_is_an_error_not_a_panic() {
+    use deepga::config::{Config, DEFAULT_CONFIG};
+    let dir = tempdir("emptychain");
+    let cfg = Config::from_str_with(DEFAULT_CONFIG, "test", &[]).unwrap();
+    std::fs::write(dir.join("config.toml"), cfg.to_toml()).unwrap();
+    let mut state = deepga::ga::GaState::new(cfg);
+    state.generation = 1;
+    state.parents = vec![deepga::genome::Genome { seeds: vec![] }];
+    std::fs::write(
+        dir.join("checkpoint.json"),
+        serde_json::to_string(&state).unwrap(),
+    )
+    .unwrap();
+    let (code, err) = deepga(&["resume", dir.to_str().unwrap()], None);
+    one_line_error(code, &err, "empty seed chain");
+    assert!(!err.contains("panicked"), "{err}");
+}

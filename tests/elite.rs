@@ -1,9 +1,9 @@
 //! Elite files: loading, corruption, export and re-import, evaluation determinism.
 use deepga::config::{EnvConfig, DEFAULT_CONFIG};
+use deepga::eval::score::{evaluate, EvalOptions};
 use deepga::genome::elite::{EliteFile, ELITE_FORMAT, ELITE_VERSION};
 use deepga::genome::{build_params, param_hash, Genome};
 use deepga::nn::{layout, Arch, IoShape, NetConfig, Network};
-use deepga::eval::score::{evaluate, EvalOptions};
 use std::path::PathBuf;
 
 fn tempdir(tag: &str) -> PathBuf {
@@ -125,7 +125,8 @@ fn evaluation_is_deterministic_across_threads() {
 fn gif_and_activation_pictures_decode_with_the_expected_sizes() {
     let d = tempdir("media");
     let (file, p) = make_elite(true);
-    let (env, _) = deepga::eval::score::protocol_env(&file.env, deepga::eval::score::Protocol::Thesis);
+    let (env, _) =
+        deepga::eval::score::protocol_env(&file.env, deepga::eval::score::Protocol::Thesis);
     let mut w = deepga::eval::Worker::for_elite(&file, &p, &env, 1, "elite").unwrap();
     let gif = d.join("play.gif");
     let r = deepga::eval::media::record_gif(&mut w, 3, 400, 2, 50, &gif).unwrap();
@@ -143,7 +144,8 @@ fn gif_and_activation_pictures_decode_with_the_expected_sizes() {
         "never overwrites"
     );
 
-    let pics = deepga::eval::media::activation_pictures(&file, &mut w, 1, 20, &d.join("viz")).unwrap();
+    let pics =
+        deepga::eval::media::activation_pictures(&file, &mut w, 1, 20, &d.join("viz")).unwrap();
     let obs = image::open(&pics[0]).unwrap();
     assert!(obs.width() >= 4 * 84 * 3 && obs.height() >= 84 * 3);
     let maps = image::open(&pics[1]).unwrap();

@@ -173,7 +173,7 @@ fn killed_with_sigkill_and_resumed_equals_uninterrupted() {
 }
 
 #[test]
-fn resume_of_a_folder_without_checkpoint_is_a_clear_error() {
+fn resume_of_a_folder_that_is_not_a_run_is_a_clear_error() {
     let d = tempdir("nock");
     std::fs::create_dir_all(&d).unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_deepga"))
@@ -183,7 +183,7 @@ fn resume_of_a_folder_without_checkpoint_is_a_clear_error() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
-        err.contains("checkpoint.json") && err.lines().count() == 1,
+        err.contains("checkpoint.json") && err.contains("config.toml") && err.lines().count() == 1,
         "{err}"
     );
     std::fs::write(d.join("checkpoint.json"), "{ not json").unwrap();
@@ -193,6 +193,24 @@ fn resume_of_a_folder_without_checkpoint_is_a_clear_error() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("malformed"));
+}
+
+#[test]
+fn a_run_killed_before_its_first_checkpoint_resumes_from_generation_0() {
+    let full = tempdir("nock-full");
+    assert!(deepga(&train_args(&full)).wait().unwrap().success());
+    // What a run killed during generation 0 leaves: its config, empty logs, no checkpoint.
+    let cut = tempdir("nock-cut");
+    std::fs::create_dir_all(&cut).unwrap();
+    std::fs::copy(full.join("config.toml"), cut.join("config.toml")).unwrap();
+    std::fs::write(cut.join(LOG_CSV), "generation\n0,garbage\n").unwrap();
+    let status = deepga(&["resume".into(), "--quiet".into(), cut.display().to_string()])
+        .wait()
+        .unwrap();
+    assert!(status.success());
+    assert_eq!(log_body(&full), log_body(&cut));
+    assert_eq!(elite_seeds(&full), elite_seeds(&cut));
+    assert_eq!(eval_scores(&full), eval_scores(&cut));
 }
 
 #[test]

@@ -133,8 +133,11 @@ fn the_elite_is_carried_over_and_keeps_a_tie() {
         }
     }
     // The previous elite trains worst (NaN) but is still the first candidate.
-    ga.tell(play(&train, |i, _| if i == 0 { f64::NAN } else { i as f64 }))
-        .unwrap();
+    ga.tell(play(
+        &train,
+        |i, _| if i == 0 { f64::NAN } else { i as f64 },
+    ))
+    .unwrap();
     let val = ga.ask();
     assert_eq!(val.pool[0], elite0.genome);
     assert_eq!(val.pool.len(), 3);

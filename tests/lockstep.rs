@@ -2,6 +2,7 @@
 //! passes, gives every episode exactly the result it has when played alone.
 use deepga::config::{Config, EnvConfig, DEFAULT_CONFIG};
 use deepga::eval::{lockstep_chunks, Episode, Worker};
+use deepga::genome::LoadParams;
 use deepga::nn::{Arch, NetConfig};
 
 fn alone_and_together(
@@ -115,4 +116,38 @@ fn workers_sharing_one_episode_counter_play_every_episode_once() {
     assert_eq!(idx, (0..seeds.len()).collect::<Vec<_>>());
     let eps: Vec<Episode> = got.into_iter().map(|(_, e)| e).collect();
     assert_eq!(eps, want);
+}
+
+/// The evaluator reports every finished job with its episodes, so the run loop's frame
+/// bar moves within a generation.
+#[test]
+fn the_evaluator_reports_each_job_as_it_finishes() {
+    use deepga::eval::{Batch, Evaluator, Job, LocalEvaluator, Phase};
+    use deepga::genome::Recipe;
+    use std::sync::atomic::{AtomicU64, Ordering};
+    let cfg = Config::from_str_with(DEFAULT_CONFIG, "d", &[]).unwrap();
+    let mut eval = LocalEvaluator::new(&cfg.env, &cfg.net, 2, 2).unwrap();
+    let batch = Batch {
+        generation: 0,
+        phase: Phase::Train,
+        sigma: 0.002,
+        pool: vec![],
+        jobs: (0..5)
+            .map(|i| Job {
+                recipe: Recipe::Init(i),
+                episode_seeds: vec![i, i + 10],
+                frame_cap: 400,
+            })
+            .collect(),
+    };
+    let (jobs, frames) = (AtomicU64::new(0), AtomicU64::new(0));
+    let on_job = |eps: &[Episode]| {
+        jobs.fetch_add(1, Ordering::Relaxed);
+        frames.fetch_add(eps.iter().map(|e| e.frames).sum(), Ordering::Relaxed);
+    };
+    let results = eval.evaluate(&batch, &on_job).unwrap();
+    assert_eq!(jobs.load(Ordering::Relaxed), 5);
+    let total: u64 = results.iter().flatten().map(|e| e.frames).sum();
+    assert!(total > 0);
+    assert_eq!(frames.load(Ordering::Relaxed), total);
 }

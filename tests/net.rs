@@ -1,4 +1,5 @@
 //! Networks on real libtorch: sizes, SAME padding, the recurrent layer, genomes.
+use deepga::genome::LoadParams;
 use deepga::genome::{build, Recipe};
 use deepga::genome::{build_params, init_params, mutate, param_hash, Genome};
 use deepga::nn::{argmax, same_pad, Arch, IoShape, NetConfig, Network, RecurrentImpl};

@@ -54,7 +54,7 @@ fn grid_iota(seed: u64) -> ([f32; CELLS], Vec<Vec<f32>>) {
     let mut flat = [0.0f32; CELLS];
     let mut z = seed;
     for _ in 0..12 {
-        z = deepga::rc::world::splitmix64(z);
+        z = deepga::seed::mix64(z);
         let i = (z % CELLS as u64) as usize;
         flat[i] = if z & 1 == 0 { 1.0 } else { -1.0 };
     }

@@ -1,6 +1,5 @@
 //! The CLI layer: output folders are never overwritten; commands run end to end.
 
-
 fn scratch(name: &str) -> std::path::PathBuf {
     let d = std::env::temp_dir().join(format!("rc_cli_test_{}_{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -13,7 +12,8 @@ fn deepga(args: &[&str]) -> (bool, String) {
         .args(args)
         .output()
         .expect("run deepga");
-    let text = String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    let text =
+        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
     (out.status.success(), text)
 }
 
@@ -23,14 +23,26 @@ fn an_existing_output_folder_is_refused_with_the_fix_named() {
     std::fs::create_dir_all(&d).unwrap();
     std::fs::write(d.join("keep.txt"), b"x").unwrap();
     let out = d.to_str().unwrap();
-    let (ok, err) = deepga(&["rc", "robustness", "configs/rc_task/pre_evolved_dn.json", "--worlds", "5", "--out", out]);
+    let (ok, err) = deepga(&[
+        "rc",
+        "robustness",
+        "configs/rc_task/pre_evolved_dn.json",
+        "--worlds",
+        "5",
+        "--out",
+        out,
+    ]);
     assert!(!ok);
     assert!(
         err.contains("already exists") && err.contains("--out"),
         "{err}"
     );
     assert_eq!(err.trim().lines().count(), 1, "one line: {err}");
-    assert_eq!(std::fs::read(d.join("keep.txt")).unwrap(), b"x", "nothing written is lost");
+    assert_eq!(
+        std::fs::read(d.join("keep.txt")).unwrap(),
+        b"x",
+        "nothing written is lost"
+    );
     assert_eq!(std::fs::read_dir(&d).unwrap().count(), 1);
     std::fs::remove_dir_all(&d).unwrap();
 }
@@ -38,7 +50,15 @@ fn an_existing_output_folder_is_refused_with_the_fix_named() {
 #[test]
 fn robustness_and_picture_commands_run_on_the_shipped_genome() {
     let d = scratch("run");
-    let (ok, text) = deepga(&["rc", "robustness", "configs/rc_task/pre_evolved_dn.json", "--worlds", "200", "--out", d.to_str().unwrap()]);
+    let (ok, text) = deepga(&[
+        "rc",
+        "robustness",
+        "configs/rc_task/pre_evolved_dn.json",
+        "--worlds",
+        "200",
+        "--out",
+        d.to_str().unwrap(),
+    ]);
     assert!(ok, "{text}");
     let text = std::fs::read_to_string(d.join("robustness.json")).unwrap();
     let r: deepga::rc::robustness::RobustnessReport = serde_json::from_str(&text).unwrap();
@@ -62,13 +82,39 @@ fn robustness_and_picture_commands_run_on_the_shipped_genome() {
     );
     let png = d.join("growth.png");
     let png_arg = png.to_str().unwrap();
-    let (ok, text) = deepga(&["rc", "picture", "configs/rc_task/pre_evolved_dn.json", "--kind", "growth", "--robustness", "1", "--cell-px", "4", "--iterations", "1,2,5,10,20,50", "--out", png_arg]);
+    let (ok, text) = deepga(&[
+        "rc",
+        "picture",
+        "configs/rc_task/pre_evolved_dn.json",
+        "--kind",
+        "growth",
+        "--robustness",
+        "1",
+        "--cell-px",
+        "4",
+        "--iterations",
+        "1,2,5,10,20,50",
+        "--out",
+        png_arg,
+    ]);
     assert!(ok, "{text}");
     let img = image::open(&png).unwrap();
     assert_eq!(img.height(), 80);
     assert_eq!(img.width(), 7 * 80 + 6 * 8);
     // A second picture to the same file is refused.
-    let (ok, again) = deepga(&["rc", "picture", "configs/rc_task/pre_evolved_dn.json", "--kind", "landscape", "--cell-px", "4", "--iterations", "50", "--out", png_arg]);
+    let (ok, again) = deepga(&[
+        "rc",
+        "picture",
+        "configs/rc_task/pre_evolved_dn.json",
+        "--kind",
+        "landscape",
+        "--cell-px",
+        "4",
+        "--iterations",
+        "50",
+        "--out",
+        png_arg,
+    ]);
     assert!(!ok && again.contains("already exists"), "{again}");
     std::fs::remove_dir_all(&d).unwrap();
 }

@@ -6,7 +6,9 @@
 # UNTESTED HERE: the machine this was written on has no SLURM. The deepga side
 # (`deepga train CONFIG --redis URL`, `deepga worker --redis URL --threads N`, the
 # password from DEEPGA_REDIS_PASSWORD or DEEPGA_REDIS_PASSWORD_FILE) and
-# scripts/redis-local.sh are the tested parts. Before the first real run, adapt:
+# scripts/redis-local.sh are the tested parts; a dry run on one machine with stub
+# scontrol/srun/deepga checked this script's flow (Redis up on the resolved address, password
+# file, workers stopped, master's exit status kept). Before the first real run, adapt:
 #   - the #SBATCH lines below (partition/account, node count, CPUs per node, time);
 #   - the paths: submit from the repository root (or set DEEPGA_REPO) on a filesystem
 #     that every node mounts; the binary (DEEPGA_BIN, default target/release/deepga, built
@@ -33,7 +35,8 @@
 #     it by hand), use a `rediss://deepga@HOST:P` URL, and build deepga with its TLS feature
 #     (redis crate feature `tls-rustls` plus a rustls crypto provider; a private CA has to
 #     be handed to the client, which deepga does not do yet).
-#   - The directory is removed at the end of the job (the password with it).
+#   - The default per-job directory is removed at the end of the job (the password with it);
+#     a DEEPGA_REDIS_DIR you set is kept.
 #
 #SBATCH --job-name=deepga
 #SBATCH --nodes=4
@@ -56,6 +59,8 @@ shift
 repo=${DEEPGA_REPO:-${SLURM_SUBMIT_DIR:-$PWD}}
 bin=${DEEPGA_BIN:-$repo/target/release/deepga}
 port=${DEEPGA_REDIS_PORT:-6390}
+own_redis_dir=0
+[ -n "${DEEPGA_REDIS_DIR:-}" ] || own_redis_dir=1
 redis_dir=${DEEPGA_REDIS_DIR:-$repo/.deepga-redis/job-$SLURM_JOB_ID}
 threads=${SLURM_CPUS_PER_TASK:-$(nproc)}
 cd "$repo"
@@ -78,7 +83,7 @@ cleanup() {
     wait "$workers_pid" 2>/dev/null || true
   fi
   "$repo/scripts/redis-local.sh" stop "${redis_args[@]}" || true
-  rm -rf "$redis_dir"
+  [ "$own_redis_dir" = 1 ] && rm -rf "$redis_dir"
   exit "$status"
 }
 trap cleanup EXIT

@@ -21,8 +21,8 @@
 pub mod ale;
 pub mod games;
 
-use ale::{Ale, AleBuilder, AleError};
 use crate::environment::{EnvError, Environment, Step};
+use ale::{Ale, AleBuilder, AleError};
 use games::{find_rom, parse_game, rom_dir, GameError};
 use rand::{RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;

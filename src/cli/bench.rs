@@ -5,9 +5,19 @@ use deepga::atari::{AtariEnv, AtariSettings};
 use deepga::config::{Config, DEFAULT_CONFIG};
 use deepga::environment::Environment;
 use deepga::eval::{Batch, Evaluator, Job, LocalEvaluator, Phase};
+use deepga::genome::LoadParams;
 use deepga::genome::{mutate, Genome, Recipe};
 use deepga::nn::{Arch, IoShape, NetConfig, Network, RecurrentImpl};
 use std::time::Instant;
+
+/// How a target reads in the report.
+fn verdict(ok: bool) -> &'static str {
+    if ok {
+        "met"
+    } else {
+        "not met"
+    }
+}
 
 /// A batch of `jobs` over the one-genome pool `[init(1)]`.
 fn batch(jobs: Vec<Job>) -> Batch {
@@ -159,13 +169,23 @@ fn validation(
     Ok((frames as f64 / secs, eps))
 }
 
-/// Runs every measurement and prints one table.
-pub fn run(opts: &BenchOptions) -> Result<Vec<Row>> {
+/// What the component measurements give the end-to-end section.
+struct Parts {
+    /// large, large-rec, small, small-rec.
+    cfgs: Vec<NetConfig>,
+    step: f64,
+    /// Forward passes of `cfgs`, then of large-rec with the libtorch recurrence.
+    fwd: Vec<f64>,
+    mutation: f64,
+}
+
+/// The preprocessed agent step, forward passes, the recurrence, the fc layer and one
+/// mutation, each alone.
+fn components(opts: &BenchOptions, rows: &mut Vec<Row>) -> Result<Parts> {
     tch::set_num_threads(1);
     let probe = AtariEnv::new(&opts.game, AtariSettings::default())?;
     let actions = probe.num_actions();
     drop(probe);
-    let mut rows = Vec::new();
     let step = env_step_us(&opts.game, opts.steps)?;
     rows.push(Row {
         component: format!("{} agent step (4 frames, preprocessed)", opts.game),
@@ -282,7 +302,7 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<Row>> {
         note: format!("{} params", mutation.len()),
     });
     println!("{:<48} {:>12} {:>10}", "component", "time (us)", "per s");
-    for r in &rows {
+    for r in rows.iter() {
         println!(
             "{:<48} {:>12.1} {:>10.0} {}",
             r.component,
@@ -291,6 +311,23 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<Row>> {
             r.note
         );
     }
+    Ok(Parts {
+        cfgs,
+        step,
+        fwd,
+        mutation: mut_us,
+    })
+}
+
+/// Whole individuals against the batch-1 floor, and the 2-thread scaling.
+fn end_to_end_section(opts: &BenchOptions, parts: &Parts, rows: &mut Vec<Row>) -> Result<()> {
+    let Parts {
+        cfgs,
+        step,
+        fwd,
+        mutation: mut_us,
+    } = parts;
+    let (step, mut_us) = (*step, *mut_us);
     println!();
     println!(
         "{:<14} {:>12} {:>12} {:>8}  target",
@@ -341,7 +378,6 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<Row>> {
         fwd[4] / fwd[1]
     );
     let share = mut_us * 1e-6 / per_individual[0];
-    let verdict = |ok: bool| if ok { "met" } else { "not met" };
     println!(
         "large child's mutation / its episode: {:.2} % (target <= 2 %: {})",
         100.0 * share,
@@ -357,6 +393,11 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<Row>> {
         note: format!("{:.2}x one thread", fps2 / fps1),
     });
 
+    Ok(())
+}
+
+/// Validation in lockstep against one episode at a time, with a bit-for-bit check.
+fn lockstep_section(opts: &BenchOptions, cfgs: &[NetConfig], rows: &mut Vec<Row>) -> Result<()> {
     // Lockstep validation: one individual's episodes with batched forward passes.
     let lanes = deepga::config::DEFAULT_LOCKSTEP;
     for c in [&cfgs[0], &cfgs[2]] {
@@ -376,6 +417,11 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<Row>> {
         });
     }
 
+    Ok(())
+}
+
+/// The RC Task's pixel environment and Robustness Test.
+fn rc_section(opts: &BenchOptions, rows: &mut Vec<Row>) -> Result<()> {
     // RC Task: the pixel environment and the Robustness Test (Static SM, shipped DN).
     let mut env = deepga::rc::RcPixelEnv::new(deepga::rc::PixelEnvConfig::default())?;
     let mut obs = vec![0f32; env.obs_len()];
@@ -415,5 +461,16 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<Row>> {
         micros: secs * 1e6,
         note: String::new(),
     });
+    Ok(())
+}
+
+/// Runs every measurement and prints one table.
+pub fn run(opts: &BenchOptions) -> Result<Vec<Row>> {
+    tch::set_num_threads(1);
+    let mut rows = Vec::new();
+    let parts = components(opts, &mut rows)?;
+    end_to_end_section(opts, &parts, &mut rows)?;
+    lockstep_section(opts, &parts.cfgs, &mut rows)?;
+    rc_section(opts, &mut rows)?;
     Ok(rows)
 }

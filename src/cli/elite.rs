@@ -158,11 +158,15 @@ pub fn compare(a: &Path, b: &Path, episodes: usize, protocol: Protocol) -> Resul
 /// Scores from an eval JSON, or by evaluating an elite file (told apart by the elite
 /// file's `format` field, so a malformed eval JSON reports its own error).
 fn scores_of(path: &Path, episodes: usize, protocol: Protocol) -> Result<Vec<f64>> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("cannot read {}", path.display()))?;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
     let is_elite = serde_json::from_str::<serde_json::Value>(&text)
         .ok()
-        .and_then(|v| v.get("format").and_then(|f| f.as_str()).map(|f| f == ELITE_FORMAT))
+        .and_then(|v| {
+            v.get("format")
+                .and_then(|f| f.as_str())
+                .map(|f| f == ELITE_FORMAT)
+        })
         .unwrap_or(false);
     if !is_elite {
         return Ok(deepga::report::runs::load_eval(path)?.scores);

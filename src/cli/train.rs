@@ -45,6 +45,8 @@ fn install_ctrlc() {
         eprintln!("Ctrl-C: stopping after this generation's checkpoint (press again to exit now)");
     });
     if let Err(e) = installed {
-        eprintln!("warning: Ctrl-C will end the run at once ({e}); the last checkpoint stays intact");
+        eprintln!(
+            "warning: Ctrl-C will end the run at once ({e}); the last checkpoint stays intact"
+        );
     }
 }

@@ -1,10 +1,10 @@
 //! What people look at: GIFs of an elite playing and activation pictures of its network
 //! (thesis Figures 7.3 to 7.5: the processed observation, conv1's feature maps and, for
 //! recurrent nets, the recurrent layer's maps after iterations 0, 1, 5, 10 and K).
-use crate::genome::elite::{EliteError, EliteFile};
 use crate::eval::{EvalError, Worker};
-use crate::output::FileError;
+use crate::genome::elite::{EliteError, EliteFile};
 use crate::output::images::{draw_text_5x7_scaled, grid_png, write_gif, RgbFrame, Tile};
+use crate::output::FileError;
 use std::path::{Path, PathBuf};
 
 /// Errors making pictures.
@@ -50,31 +50,30 @@ pub fn record_gif(
     let mut score = 0.0;
     let mut step = 0usize;
     let mut failed = false;
-    let mut grab =
-        |env: &dyn crate::environment::Environment, score: f64, frames: &mut Vec<RgbFrame>| match env
-            .render_rgb(&mut buf)
-        {
-            Some((h, w)) => {
-                // Atari frames are 160 wide; the 84-pixel RC frames get a larger font.
-                let scale = if w >= 120 { 1 } else { 2 };
-                let mut rgb = buf.clone();
-                draw_text_5x7_scaled(
-                    &mut rgb,
-                    w as u32,
-                    2,
-                    2,
-                    &format!("{score}"),
-                    [255, 255, 255],
-                    scale,
-                );
-                frames.push(RgbFrame {
-                    width: w as u32,
-                    height: h as u32,
-                    rgb,
-                });
-            }
-            None => failed = true,
-        };
+    let mut grab = |env: &dyn crate::environment::Environment,
+                    score: f64,
+                    frames: &mut Vec<RgbFrame>| match env.render_rgb(&mut buf) {
+        Some((h, w)) => {
+            // Atari frames are 160 wide; the 84-pixel RC frames get a larger font.
+            let scale = if w >= 120 { 1 } else { 2 };
+            let mut rgb = buf.clone();
+            draw_text_5x7_scaled(
+                &mut rgb,
+                w as u32,
+                2,
+                2,
+                &format!("{score}"),
+                [255, 255, 255],
+                scale,
+            );
+            frames.push(RgbFrame {
+                width: w as u32,
+                height: h as u32,
+                rgb,
+            });
+        }
+        None => failed = true,
+    };
     // The score is known after each step; the observer sees the state before it.
     let ep = {
         let frames_ref = &mut frames;
@@ -155,11 +154,7 @@ pub fn activation_pictures(
     let k = worker.net.recurrent_iters();
     let iters: Vec<usize> = [0, 1, 5, 10, k].into_iter().filter(|&t| t <= k).collect();
     let (base, rec) = worker.net.conv1_maps(&iters)?;
-    let channels = base.len() / {
-        let (o, _, _) = crate::nn::same_pad(io.height, 8, 4);
-        o * o
-    };
-    let side = ((base.len() / channels) as f64).sqrt() as usize;
+    let (channels, side, _) = worker.net.conv1_shape();
     let mut tiles = Vec::new();
     let mut row_labels = vec!["conv1".to_string()];
     let to_tiles = |v: &[f32], tiles: &mut Vec<Tile>| {

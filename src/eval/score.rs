@@ -5,7 +5,7 @@
 //! Episode `e` is seeded with `derive(eval_seed, [EVAL, e])`; the default `eval_seed` is
 //! the same for every elite, so two elites are scored on the same episode seeds.
 use crate::config::EnvConfig;
-use crate::eval::{make_env, parallel_map, play_random, EvalError, Episode, Worker};
+use crate::eval::{make_env, parallel_map, play_random, Episode, EvalError, Worker};
 use crate::genome::elite::EliteFile;
 use crate::seed::{derive, tags};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -287,7 +287,8 @@ pub fn elite_robustness(
         })
     };
     // Built once here, so the per-chunk constructors below cannot fail.
-    crate::rc::pixel::PixelPolicyAgent::new(policy()?, cfg).map_err(|e| elite_err(e.to_string()))?;
+    crate::rc::pixel::PixelPolicyAgent::new(policy()?, cfg)
+        .map_err(|e| elite_err(e.to_string()))?;
     let make = || {
         tch::set_num_threads(1); // per thread (OpenMP), on each rayon worker
         let p = policy().expect("built once above");
@@ -295,7 +296,9 @@ pub fn elite_robustness(
     };
     let report = crate::rc::robustness::run_robustness(make, worlds, cfg.step_limit, |_| {});
     if let Some(msg) = failed.lock().map_err(|_| EvalError::Panic)?.take() {
-        return Err(elite_err(format!("forward pass failed during the Robustness Test: {msg}")));
+        return Err(elite_err(format!(
+            "forward pass failed during the Robustness Test: {msg}"
+        )));
     }
     Ok(report)
 }
@@ -349,7 +352,10 @@ mod tests {
             failed: failed.clone(),
         };
         assert_eq!(p.act(&vec![0.0; 4 * 84 * 84]), 0);
-        assert!(failed.lock().unwrap().is_none(), "a good pass records nothing");
+        assert!(
+            failed.lock().unwrap().is_none(),
+            "a good pass records nothing"
+        );
         p.act(&[0.0; 10]);
         let msg = failed.lock().unwrap().clone().expect("the error is kept");
         assert!(msg.contains("observation of 10 values"), "{msg}");

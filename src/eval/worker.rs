@@ -1,10 +1,10 @@
 //! One network and its environments, reused for every job: lockstep play of a job's
 //! episodes, one batched forward pass per step.
-use super::{EvalError, Episode, Job};
+use super::{Episode, EvalError, Job};
 use crate::config::EnvConfig;
 use crate::environment::{EnvError, Environment};
-use crate::genome::elite::EliteFile;
 use crate::genome::build;
+use crate::genome::elite::EliteFile;
 use crate::nn::{IoShape, NetConfig, Network};
 use indicatif::ProgressBar;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -271,7 +271,6 @@ impl Worker {
         Ok(Self::from_parts(made, net, env))
     }
 }
-
 
 /// Plays one episode of a uniform-random policy whose RNG is seeded with `policy_seed`
 /// (the baseline an elite is compared with; `deepga play` without an elite).

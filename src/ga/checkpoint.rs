@@ -73,10 +73,7 @@ impl GaState {
             return Err("a genome has an empty seed chain".into());
         }
         if self.generation > 0 && self.parents.is_empty() {
-            return Err(format!(
-                "generation {} has no parents",
-                self.generation
-            ));
+            return Err(format!("generation {} has no parents", self.generation));
         }
         Ok(())
     }

@@ -50,7 +50,13 @@ pub fn rank(fitness: &[f64]) -> Vec<usize> {
         let (x, y) = (fitness[a], fitness[b]);
         x.is_nan()
             .cmp(&y.is_nan())
-            .then_with(|| if x.is_nan() { std::cmp::Ordering::Equal } else { y.total_cmp(&x) })
+            .then_with(|| {
+                if x.is_nan() {
+                    std::cmp::Ordering::Equal
+                } else {
+                    y.total_cmp(&x)
+                }
+            })
             .then(a.cmp(&b))
     });
     idx

@@ -75,7 +75,12 @@ pub fn run_name(cfg: &Config) -> String {
 }
 
 /// Starts a new run in a fresh folder (`dir`, or a new one under `root`); returns it.
-pub fn train(cfg: Config, root: &Path, dir: Option<&Path>, opts: &RunOptions) -> Result<PathBuf, RunError> {
+pub fn train(
+    cfg: Config,
+    root: &Path,
+    dir: Option<&Path>,
+    opts: &RunOptions,
+) -> Result<PathBuf, RunError> {
     let dir = dir
         .map(Path::to_path_buf)
         .unwrap_or_else(|| root.join(run_name(&cfg)));
@@ -294,7 +299,14 @@ pub fn run_loop(
             &dir.join(CHECKPOINT_FILE),
             json("the checkpoint", state, false)?.as_bytes(),
         )?;
-        budget.set_position(if by_frames { state.frames } else { state.generation }.min(total));
+        budget.set_position(
+            if by_frames {
+                state.frames
+            } else {
+                state.generation
+            }
+            .min(total),
+        );
         say(&multi, format!(
             "gen {:>4} | frames {:>12} | elite {:>9.1} (val) | train best {:>8.1} mean {:>8.1} median {:>8.1} | {:>6.1} s | {:>7.0} frames/s",
             log.generation, log.frames, log.elite_validation_mean, log.train_best, log.train_mean, log.train_median, log.wall_seconds, log.frames_per_second

@@ -110,7 +110,10 @@ impl ParamCache {
             .collect();
         self.map.extend(built);
         let orphans: Vec<Genome> = orphans.into_iter().cloned().collect();
-        for (g, v) in orphans.iter().zip(build_many(&self.layout, &orphans, sigma)) {
+        for (g, v) in orphans
+            .iter()
+            .zip(build_many(&self.layout, &orphans, sigma))
+        {
             self.map.insert(g.seeds.clone(), Arc::new(v));
         }
         let out: Vec<Arc<Vec<f32>>> = pool.iter().map(|g| self.map[&g.seeds].clone()).collect();

@@ -3,8 +3,8 @@
 //! kernel `recurrent.weight` is `[32, 1, 3, 3]` for `groups = 32`), plus a JSON file
 //! describing the architecture so the forward pass can be rebuilt in Python.
 use crate::genome::elite::EliteFile;
+use crate::nn::{layout, recurrent_iters, Layout};
 use crate::output::{write_new, FileError};
-use crate::nn::{layout, same_pad, Layout};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use tch::Tensor;
@@ -50,14 +50,19 @@ fn tensors(l: &Layout, params: &[f32]) -> Vec<(String, Tensor)> {
         .collect()
 }
 
-/// Writes `<stem>.safetensors` and `<stem>.json`; refuses to overwrite either.
+/// Writes `<stem>.safetensors` and `<stem>.json` (the suffixes appended to `stem`, so a
+/// stem `elite.export` gives `elite.export.json`); refuses to overwrite either.
 pub fn export(
     elite: &EliteFile,
     params: &[f32],
     stem: &Path,
 ) -> Result<(PathBuf, PathBuf), ExportError> {
-    let st = stem.with_extension("safetensors");
-    let js = stem.with_extension("json");
+    let with = |ext: &str| {
+        let mut name = stem.as_os_str().to_owned();
+        name.push(format!(".{ext}"));
+        PathBuf::from(name)
+    };
+    let (st, js) = (with("safetensors"), with("json"));
     for p in [&st, &js] {
         if p.exists() {
             return Err(ExportError::Exists(p.to_path_buf()));
@@ -71,14 +76,13 @@ pub fn export(
         path: st.clone(),
         source,
     })?;
-    let (h1, _, _) = same_pad(elite.io.height, 8, 4);
+    let k = recurrent_iters(&elite.net, elite.io);
     let mut forward = vec![
         "x: [batch, C, H, W] float in 0..1".to_string(),
         "TF SAME padding: pad (total // 2) before and the rest after, per spatial dim".into(),
         "h = relu(conv2d(pad(x), conv1, stride 4))".into(),
     ];
     if elite.net.recurrent {
-        let k = elite.net.recurrent_iters.unwrap_or(h1);
         forward.push(format!("o = h; p = o; repeat {k} times: p = relu(o + conv2d(p, recurrent.weight, padding 1, groups = channels)); h = p"));
     }
     forward.push("h = relu(conv2d(pad(h), conv2, stride 2))".into());
@@ -90,10 +94,7 @@ pub fn export(
         format: "deepga-export-v1",
         arch: elite.net.tag(),
         recurrent: elite.net.recurrent,
-        recurrent_iters: elite
-            .net
-            .recurrent
-            .then(|| elite.net.recurrent_iters.unwrap_or(h1)),
+        recurrent_iters: elite.net.recurrent.then_some(k),
         input: [elite.io.channels, elite.io.height, elite.io.width],
         actions: elite.io.actions,
         padding: "tf-same",

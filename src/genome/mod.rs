@@ -78,6 +78,26 @@ pub fn build_params(layout: &Layout, genome: &Genome, sigma: f32, out: &mut [f32
     }
 }
 
+/// Writing genomes into a network's own parameter vector.
+pub trait LoadParams {
+    /// Writes `init(s0)` into the parameters.
+    fn init(&mut self, s0: u64);
+    /// Writes a genome's parameters (replaying its seed chain).
+    fn load_genome(&mut self, genome: &Genome, sigma: f32);
+}
+
+impl LoadParams for crate::nn::Network {
+    fn init(&mut self, s0: u64) {
+        let (layout, params) = self.layout_and_params_mut();
+        init_params(layout, s0, params);
+    }
+
+    fn load_genome(&mut self, genome: &Genome, sigma: f32) {
+        let (layout, params) = self.layout_and_params_mut();
+        build_params(layout, genome, sigma, params);
+    }
+}
+
 /// FNV-1a hash of the parameters' bit patterns (for golden tests and elite files).
 pub fn param_hash(params: &[f32]) -> u64 {
     crate::seed::fnv1a_f32(params)

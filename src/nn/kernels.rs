@@ -28,7 +28,6 @@ pub unsafe fn recurrence_avx2(
     super::recurrence::recurrence_body(o, kernel, planes, channels, h, w, iters, scratch, out);
 }
 
-
 #[cfg(target_arch = "x86_64")]
 #[allow(clippy::needless_range_loop)] // tiles index accumulators by (row, column)
 mod avx2 {
@@ -207,4 +206,3 @@ mod avx2 {
         _mm_cvtss_f32(s)
     }
 }
-

@@ -200,6 +200,18 @@ pub fn geometry(cfg: &NetConfig, io: IoShape) -> (Vec<ConvGeom>, usize) {
     (out, c * h * w)
 }
 
+/// conv1's output: `(channels, height, width)`, the recurrent layer's feature maps.
+pub fn conv1_shape(cfg: &NetConfig, io: IoShape) -> (usize, usize, usize) {
+    let g = geometry(cfg, io).0[0];
+    (g.spec.out, g.out_h, g.out_w)
+}
+
+/// Iterations K of the recurrent layer: `net.recurrent_iters`, by default conv1's output
+/// width (21 for the Large net on 84 x 84), the thesis' choice.
+pub fn recurrent_iters(cfg: &NetConfig, io: IoShape) -> usize {
+    cfg.recurrent_iters.unwrap_or(conv1_shape(cfg, io).2)
+}
+
 /// The parameter layout of a network (creation order: conv1, [recurrent], conv2.., fc, out).
 pub fn layout(cfg: &NetConfig, io: IoShape) -> Layout {
     let (geoms, flat) = geometry(cfg, io);

@@ -21,7 +21,10 @@ mod kernels;
 pub mod layout;
 pub mod recurrence;
 
-pub use layout::{layout, same_pad, Arch, Entry, Init, IoShape, Layout, NetConfig, RecurrentImpl, DEFAULT_REC_INIT_STD};
+pub use layout::{
+    conv1_shape, layout, recurrent_iters, same_pad, Arch, Entry, Init, IoShape, Layout, NetConfig,
+    RecurrentImpl, DEFAULT_REC_INIT_STD,
+};
 
 /// Errors building or running a network.
 #[derive(Debug, thiserror::Error)]
@@ -31,7 +34,6 @@ pub enum NetError {
     #[error("invalid network: {0}")]
     Invalid(String),
 }
-
 
 struct Conv {
     w: Tensor,
@@ -156,7 +158,7 @@ impl Network {
             hidden: vec![0.0; batch * hid],
             convs,
             rec_w,
-            rec_iters: cfg.recurrent_iters.unwrap_or(g1.out_w),
+            rec_iters: layout::recurrent_iters(cfg, io),
             rec_offset,
             cfg: cfg.clone(),
             io,
@@ -185,6 +187,11 @@ impl Network {
     pub fn num_params(&self) -> usize {
         self.params.len()
     }
+    /// conv1's output `(channels, height, width)`.
+    pub fn conv1_shape(&self) -> (usize, usize, usize) {
+        let g = self.convs[0].geom;
+        (g.spec.out, g.out_h, g.out_w)
+    }
     /// Iterations K of the recurrent layer.
     pub fn recurrent_iters(&self) -> usize {
         self.rec_iters
@@ -192,16 +199,6 @@ impl Network {
     pub fn params(&self) -> &[f32] {
         &self.params
     }
-    /// Writes `init(s0)` into the parameters.
-    pub fn init(&mut self, s0: u64) {
-        crate::genome::init_params(&self.layout, s0, &mut self.params);
-    }
-
-    /// Writes a genome's parameters (replaying its seed chain).
-    pub fn load_genome(&mut self, genome: &crate::genome::Genome, sigma: f32) {
-        crate::genome::build_params(&self.layout, genome, sigma, &mut self.params);
-    }
-
     /// The layout with the parameter vector, to build an individual in place.
     pub fn layout_and_params_mut(&mut self) -> (&Layout, &mut [f32]) {
         (&self.layout, &mut self.params)
@@ -379,4 +376,3 @@ pub fn argmax(v: &[f32]) -> usize {
     }
     best
 }
-

@@ -33,7 +33,9 @@ pub fn recurrence(
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2 (checked at run time just above); the function
             // is safe Rust compiled with AVX2 enabled and no other requirement.
-            unsafe { kernels::recurrence_avx2(o, kernel, planes, channels, h, w, iters, scratch, out) };
+            unsafe {
+                kernels::recurrence_avx2(o, kernel, planes, channels, h, w, iters, scratch, out)
+            };
             return;
         }
     }

@@ -28,7 +28,7 @@
 //! The initial genes are `clip(N(0, 0.5), -1, 1)` from `derive_seed(seed, [INIT, 0, i])`.
 //! Elites are re-evaluated on new worlds every generation.
 //!
-//! Where the spec (`shared/spec/rc-task.md`, "GA for these") is silent, the rules follow
+//! Where the rules (`docs/rc-task.md`, the GA of the modular agents) are silent, the rules follow
 //! the authors' code (WatchJolley/rivercrossing, `src/main.cpp`): the initial
 //! distribution (`init_population`: `range(randomGaussianDouble(0.0, 0.5))`), the cut
 //! point (`spos = random(tsize)`, so a child may copy one parent whole), the elite count

@@ -1,6 +1,6 @@
 //! The River Crossing world: generation, the step rules and text rendering.
 //!
-//! Everything here follows `shared/spec/rc-task.md`:
+//! Everything here follows the rules in `docs/rc-task.md`:
 //! - a 20 x 20 grid indexed `(x, y)`, `x` = column (west to east), `y` = row, stored
 //!   row-major (`y * 20 + x`);
 //! - world `k` has a river of width `w = k` in the columns `14 .. 14 + w`;
@@ -15,7 +15,7 @@
 //! `Xoshiro256PlusPlus` with `seed_from_u64(world_seed)` and draws every position from it
 //! with `random_range`. A run's four world seeds come from its run seed through
 //! [`world_seed`] = `derive_seed(run_seed, &[WORLD_TAG, k])`, where [`derive_seed`] is a
-//! SplitMix64 chain: `h = splitmix64(seed)`, then `h = splitmix64(h ^ x)` for each `x`.
+//! SplitMix64 chain: `h = mix64(seed)`, then `h = mix64(h ^ x)` for each `x`.
 
 use rand::{Rng, RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -214,20 +214,8 @@ pub struct World {
     start: (usize, usize),
 }
 
-/// SplitMix64 finaliser (Steele, Lea & Flood 2014).
-pub fn splitmix64(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-/// The project's seed derivation: `h = splitmix64(seed)`, then `h = splitmix64(h ^ x)`
-/// for each `x` of `path`.
-pub fn derive_seed(seed: u64, path: &[u64]) -> u64 {
-    path.iter()
-        .fold(splitmix64(seed), |h, &x| splitmix64(h ^ x))
-}
+/// The RC Task's seed derivation ([`crate::seed::derive_chain`]).
+pub use crate::seed::derive_chain as derive_seed;
 
 /// Seed of world `k` (0..4) of the run with seed `run_seed`.
 pub fn world_seed(run_seed: u64, k: usize) -> u64 {
@@ -453,18 +441,9 @@ impl World {
 
     /// A stable 64-bit hash of the world (cells, width, start): FNV-1a.
     pub fn fingerprint(&self) -> u64 {
-        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-        let mut eat = |b: u8| {
-            h ^= b as u64;
-            h = h.wrapping_mul(0x0100_0000_01b3);
-        };
-        for &c in &self.cells {
-            eat(c as u8);
-        }
-        eat(self.width);
-        eat(self.start.0 as u8);
-        eat(self.start.1 as u8);
-        h
+        let mut bytes: Vec<u8> = self.cells.iter().map(|&c| c as u8).collect();
+        bytes.extend([self.width, self.start.0 as u8, self.start.1 as u8]);
+        crate::seed::fnv1a(&bytes)
     }
 }
 

@@ -257,7 +257,11 @@ mod tests {
         let e = write_new(&p, b"two").unwrap_err();
         assert!(matches!(e, ReportError::OutputExists(_)), "{e}");
         assert_eq!(fs::read(&p).unwrap(), b"one");
-        assert_eq!(fs::read_dir(&dir).unwrap().count(), 1, "no temporary file is left");
+        assert_eq!(
+            fs::read_dir(&dir).unwrap().count(),
+            1,
+            "no temporary file is left"
+        );
         let _ = fs::remove_dir_all(&dir);
     }
 }

@@ -22,11 +22,12 @@ use std::path::Path;
 
 use plotters::prelude::*;
 
-use crate::output::images::encode_png_rgb;
 use super::runs::{display_game, RunRecord};
 use super::stats::{bootstrap_median_ci, median};
 use super::table::{row_key, RowKey};
 use super::{write_new, ReportError};
+use crate::output::images::encode_png_rgb;
+use crate::seed::mix64;
 
 /// How curves are summarised and drawn.
 #[derive(Debug, Clone, PartialEq)]
@@ -120,14 +121,6 @@ pub fn common_grid(curves: &[&[(u64, f64)]], points: usize) -> Vec<u64> {
     grid
 }
 
-/// SplitMix64 finaliser, to derive independent bootstrap seeds.
-fn mix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
 /// Summarises one side's runs; `None` when none has a non-empty curve.
 pub fn side_curve(
     label: &'static str,
@@ -153,7 +146,7 @@ pub fn side_curve(
             &values,
             opts.level,
             opts.resamples,
-            mix(seed ^ mix(i as u64)),
+            mix64(seed ^ mix64(i as u64)),
         )?;
         frames.push(x);
         med.push(m);
@@ -199,7 +192,7 @@ pub fn build_charts(
                 .iter()
                 .filter(|r| r.game == game && r.arch == arch && r.recurrent == recurrent)
                 .collect();
-            let side_seed = mix(seed ^ mix(((ci as u64) << 1) | si as u64));
+            let side_seed = mix64(seed ^ mix64(((ci as u64) << 1) | si as u64));
             if let Some(s) = side_curve(label, &group, opts, side_seed)? {
                 sides.push(s);
             }

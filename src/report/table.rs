@@ -61,7 +61,7 @@ const fn published(
     }
 }
 
-/// Thesis Table 7.2 as published (shared/spec/deep-ga.md, "Reporting").
+/// Thesis Table 7.2 as published (`docs/statistics.md`).
 pub const PUBLISHED: [PublishedRow; 12] = [
     published("asteroids", 2120.0, 3690.0, 54.0, 2.5e-07, false),
     published("crazy_climber", 68600.0, 84600.0, 21.0, 6.3e-05, false),

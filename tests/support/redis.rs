@@ -94,7 +94,10 @@ impl RedisServer {
         match &self.password {
             Some(pw) => format!(
                 "redis://{}:{}@127.0.0.1:{}",
-                self.username.as_deref().map(percent_encode).unwrap_or_default(),
+                self.username
+                    .as_deref()
+                    .map(percent_encode)
+                    .unwrap_or_default(),
                 percent_encode(pw),
                 self.port
             ),
@@ -152,7 +155,10 @@ impl RedisServer {
                 Err(e) if e.addr_in_use && Instant::now() < deadline => {
                     std::thread::sleep(Duration::from_millis(100))
                 }
-                Err(e) => panic!("redis-server restart on port {} failed: {}", self.port, e.msg),
+                Err(e) => panic!(
+                    "redis-server restart on port {} failed: {}",
+                    self.port, e.msg
+                ),
             }
         }
     }
@@ -167,13 +173,19 @@ impl RedisServer {
     fn launch(username: Option<&str>, password: Option<&str>) -> Self {
         if let Some(pw) = password {
             assert!(
-                !pw.is_empty() && pw.bytes().all(|b| b.is_ascii_graphic() && b != b'"' && b != b'\\'),
+                !pw.is_empty()
+                    && pw
+                        .bytes()
+                        .all(|b| b.is_ascii_graphic() && b != b'"' && b != b'\\'),
                 "test passwords must be non-empty printable ASCII without quotes or backslashes"
             );
         }
         if let Some(user) = username {
             assert!(
-                !user.is_empty() && user.bytes().all(|b| b.is_ascii_alphanumeric() || b"-_.".contains(&b)),
+                !user.is_empty()
+                    && user
+                        .bytes()
+                        .all(|b| b.is_ascii_alphanumeric() || b"-_.".contains(&b)),
                 "test usernames must be [A-Za-z0-9_.-]+"
             );
             assert!(password.is_some(), "an ACL user needs a password");
@@ -203,7 +215,10 @@ impl RedisServer {
     /// The secrets live in this file (mode 0600); the rest goes on the command line.
     fn write_config(&self) {
         let mut conf = String::from("# deepga test server\n");
-        conf.push_str(&format!("logfile \"{}\"\n", self.dir.join("redis.log").display()));
+        conf.push_str(&format!(
+            "logfile \"{}\"\n",
+            self.dir.join("redis.log").display()
+        ));
         match (&self.username, &self.password) {
             (Some(user), Some(pw)) => {
                 conf.push_str("user default off resetkeys resetchannels -@all\n");
@@ -238,7 +253,11 @@ impl RedisServer {
         self.child = Some(child);
         let deadline = Instant::now() + READY_TIMEOUT;
         loop {
-            if let Some(status) = self.child.as_mut().and_then(|c| c.try_wait().ok().flatten()) {
+            if let Some(status) = self
+                .child
+                .as_mut()
+                .and_then(|c| c.try_wait().ok().flatten())
+            {
                 self.child = None;
                 let log = self.log_tail();
                 return Err(StartError {
@@ -337,7 +356,10 @@ fn resp_command(args: &[&str]) -> Vec<u8> {
 fn read_line(reader: &mut impl BufRead) -> io::Result<String> {
     let mut line = String::new();
     if reader.read_line(&mut line)? == 0 {
-        return Err(io::Error::new(io::ErrorKind::UnexpectedEof, "connection closed"));
+        return Err(io::Error::new(
+            io::ErrorKind::UnexpectedEof,
+            "connection closed",
+        ));
     }
     Ok(line.trim_end_matches(['\r', '\n']).to_owned())
 }
@@ -383,5 +405,8 @@ fn private_temp_dir() -> PathBuf {
             Err(e) => panic!("create {}: {e}", dir.display()),
         }
     }
-    panic!("could not create a temporary directory under {}", base.display());
+    panic!(
+        "could not create a temporary directory under {}",
+        base.display()
+    );
 }
