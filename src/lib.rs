@@ -14,11 +14,13 @@
 //! - [`genome`] (seed chains, recipes, the parameter cache, elite files, export);
 //! - [`eval`] (the `Evaluator` trait, workers and lockstep play, scoring protocols,
 //!   GIFs and activation pictures);
+//! - [`cluster`] (the same evaluation on the workers of a Redis cluster);
 //! - [`ga`] (the algorithm as ask/tell, the checkpoint, the log schema, run folders);
 //! - [`report`] (tables, learning curves, statistics over run folders).
 //!
 //! The `deepga` binary (`src/cli/`) is the only place that uses `anyhow`.
 pub mod atari;
+pub mod cluster;
 pub mod config;
 pub mod environment;
 pub mod eval;

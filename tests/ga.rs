@@ -65,7 +65,7 @@ fn eval_scores(dir: &Path) -> (Vec<f64>, Vec<u64>) {
 fn same_run_on_one_and_two_threads_with_and_without_lockstep() {
     let opts = RunOptions {
         quiet: true,
-        stop_after: None,
+        ..Default::default()
     };
     let d1 = tempdir("t1");
     let d2 = tempdir("t2");
@@ -273,7 +273,7 @@ fn the_deep_ga_trains_on_the_pixel_rc_task() {
         Some(&d),
         &RunOptions {
             quiet: true,
-            stop_after: None,
+            ..Default::default()
         },
     )
     .unwrap();

@@ -127,6 +127,8 @@ pub enum Cmd {
         /// Stop after this many generations (the run can be resumed).
         #[arg(long)]
         stop_after: Option<u64>,
+        #[command(flatten)]
+        cluster: train::ClusterArgs,
     },
     /// Continue a run from its checkpoint.
     Resume {
@@ -135,6 +137,24 @@ pub enum Cmd {
         quiet: bool,
         #[arg(long)]
         stop_after: Option<u64>,
+        #[command(flatten)]
+        cluster: train::ClusterArgs,
+    },
+    /// Serve the runs on a Redis: play their jobs on this machine's threads.
+    Worker {
+        /// Redis URL (`redis://[user@]host:port` or `rediss://`); the password comes from
+        /// DEEPGA_REDIS_PASSWORD or DEEPGA_REDIS_PASSWORD_FILE.
+        #[arg(long, value_name = "URL", env = "DEEPGA_REDIS_URL")]
+        redis: String,
+        /// Worker threads (0 = one per core).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Name of this worker in the consumer group and in messages (default host-pid).
+        #[arg(long)]
+        name: Option<String>,
+        /// Hide the status line.
+        #[arg(long)]
+        quiet: bool,
     },
     /// Export an elite's weights (safetensors, PyTorch layout) and a JSON architecture file.
     Export {
@@ -251,12 +271,32 @@ pub fn run() -> Result<ExitCode> {
             seed,
             quiet,
             stop_after,
-        } => train::train(config, overrides, &out, run_dir, seed, quiet, stop_after)?,
+            cluster,
+        } => train::train(
+            config, overrides, &out, run_dir, seed, quiet, stop_after, &cluster,
+        )?,
         Cmd::Resume {
             run_dir,
             quiet,
             stop_after,
-        } => train::resume(&run_dir, quiet, stop_after)?,
+            cluster,
+        } => train::resume(&run_dir, quiet, stop_after, &cluster)?,
+        Cmd::Worker {
+            redis,
+            threads,
+            name,
+            quiet,
+        } => {
+            let opts = deepga::cluster::worker::WorkerOptions {
+                cluster: deepga::cluster::ClusterOptions::from_env(&redis)?,
+                threads,
+                name,
+                simulate: false,
+                quiet,
+                stop: None,
+            };
+            deepga::cluster::worker::serve(&opts)?;
+        }
         Cmd::Export { elite, out } => elite::export(&elite, out)?,
         Cmd::Rc { cmd } => rc::run(cmd)?,
         Cmd::Bench {

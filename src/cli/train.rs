@@ -1,10 +1,43 @@
 //! `deepga train` and `deepga resume`.
 use anyhow::{Context, Result};
+use deepga::cluster::ClusterOptions;
 use deepga::config::{Config, DEFAULT_CONFIG};
 use deepga::ga::run::RunOptions;
 use std::path::{Path, PathBuf};
 
+/// Where a run evaluates: `--redis URL` and `--claim-timeout SECONDS`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ClusterArgs {
+    /// Evaluate on the workers of this Redis (`redis://[user@]host:port`, or
+    /// `rediss://` for TLS); the password comes from DEEPGA_REDIS_PASSWORD or the file
+    /// DEEPGA_REDIS_PASSWORD_FILE names, never from the command line.
+    #[arg(long, value_name = "URL")]
+    pub redis: Option<String>,
+    /// Seconds a worker may hold a job without a heartbeat before it is requeued.
+    #[arg(long, default_value_t = 60.0)]
+    pub claim_timeout: f64,
+}
+
+impl ClusterArgs {
+    /// The cluster options, or `None` for this machine's threads.
+    pub fn options(&self) -> Result<Option<ClusterOptions>> {
+        let Some(url) = &self.redis else {
+            return Ok(None);
+        };
+        if !(self.claim_timeout.is_finite() && self.claim_timeout >= 0.2) {
+            anyhow::bail!(
+                "--claim-timeout {} must be at least 0.2 seconds",
+                self.claim_timeout
+            );
+        }
+        let mut o = ClusterOptions::from_env(url)?;
+        o.claim_timeout = std::time::Duration::from_secs_f64(self.claim_timeout);
+        Ok(Some(o))
+    }
+}
+
 /// A new run from CONFIG (or the embedded default) with `--set` overrides.
+#[allow(clippy::too_many_arguments)]
 pub fn train(
     config: Option<PathBuf>,
     mut overrides: Vec<String>,
@@ -13,6 +46,7 @@ pub fn train(
     seed: Option<u64>,
     quiet: bool,
     stop_after: Option<u64>,
+    cluster: &ClusterArgs,
 ) -> Result<()> {
     if let Some(s) = seed {
         overrides.push(format!("seed={s}"));
@@ -21,17 +55,31 @@ pub fn train(
         Some(p) => Config::load(p, &overrides)?,
         None => Config::from_str_with(DEFAULT_CONFIG, "<embedded default>", &overrides)?,
     };
+    let opts = RunOptions {
+        quiet,
+        stop_after,
+        cluster: cluster.options()?,
+    };
     install_ctrlc();
-    let opts = RunOptions { quiet, stop_after };
     let dir = deepga::ga::run::train(cfg, out, run_dir.as_deref(), &opts)?;
     println!("run folder: {}", dir.display());
     Ok(())
 }
 
 /// Continues a run folder.
-pub fn resume(run_dir: &Path, quiet: bool, stop_after: Option<u64>) -> Result<()> {
+pub fn resume(
+    run_dir: &Path,
+    quiet: bool,
+    stop_after: Option<u64>,
+    cluster: &ClusterArgs,
+) -> Result<()> {
+    let opts = RunOptions {
+        quiet,
+        stop_after,
+        cluster: cluster.options()?,
+    };
     install_ctrlc();
-    deepga::ga::run::resume(run_dir, &RunOptions { quiet, stop_after })
+    deepga::ga::run::resume(run_dir, &opts)
         .with_context(|| format!("resuming {}", run_dir.display()))
 }
 

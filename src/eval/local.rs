@@ -91,10 +91,6 @@ impl LocalEvaluator {
     pub fn threads(&self) -> usize {
         self.workers.len()
     }
-
-    pub fn io(&self) -> IoShape {
-        self.workers[0].net.io()
-    }
 }
 
 impl Evaluator for LocalEvaluator {
@@ -114,6 +110,10 @@ impl Evaluator for LocalEvaluator {
 
     fn layout(&self) -> &Layout {
         self.cache.layout()
+    }
+
+    fn io(&self) -> IoShape {
+        self.workers[0].net.io()
     }
 
     fn describe(&self) -> String {

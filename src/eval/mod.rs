@@ -15,7 +15,7 @@
 //! - [`media`]: GIFs of an elite playing and activation pictures of its network.
 use crate::environment::EnvError;
 use crate::genome::{BuildError, Genome, Recipe};
-use crate::nn::{Layout, NetError};
+use crate::nn::{IoShape, Layout, NetError};
 use std::sync::Arc;
 
 pub mod local;
@@ -109,6 +109,8 @@ pub trait Evaluator {
     fn params(&mut self, genome: &Genome, sigma: f32) -> Result<Arc<Vec<f32>>, EvalError>;
     /// The parameter layout of the networks this evaluator runs.
     fn layout(&self) -> &Layout;
+    /// The networks' input and output shape.
+    fn io(&self) -> IoShape;
     /// A short description for the run's header line (threads, workers).
     fn describe(&self) -> String;
 }

@@ -11,6 +11,8 @@ use super::log::{
     LOG_JSONL,
 };
 use super::{stop_requested, Ga, GaError, GaState, GenerationLog, LOG_COLUMNS};
+use crate::cluster::master::RedisEvaluator;
+use crate::cluster::{ClusterError, ClusterOptions};
 use crate::config::{Config, ConfigError};
 use crate::eval::score::{evaluate, EvalOptions, Protocol, DEFAULT_EVAL_SEED};
 use crate::eval::{EvalError, Evaluator, LocalEvaluator};
@@ -34,6 +36,8 @@ pub enum RunError {
     Ga(#[from] GaError),
     #[error(transparent)]
     Elite(#[from] EliteError),
+    #[error(transparent)]
+    Cluster(#[from] ClusterError),
     #[error("{path} is malformed ({msg}): restore it from a backup or start a new run")]
     Checkpoint { path: PathBuf, msg: String },
     #[error("{} is not a run folder (it has neither {CHECKPOINT_FILE} nor {CONFIG_FILE}): give the folder `deepga train` printed", .0.display())]
@@ -49,6 +53,27 @@ pub struct RunOptions {
     pub quiet: bool,
     /// Stop after this many generations in this invocation (testing resume).
     pub stop_after: Option<u64>,
+    /// Evaluate on the workers of a Redis cluster instead of this machine's threads.
+    pub cluster: Option<ClusterOptions>,
+}
+
+/// The evaluator a run uses: this machine's threads, or the cluster's workers.
+fn evaluator(cfg: &Config, dir: &Path, opts: &RunOptions) -> Result<Box<dyn Evaluator>, RunError> {
+    Ok(match &opts.cluster {
+        None => Box::new(LocalEvaluator::new(
+            &cfg.env,
+            &cfg.net,
+            cfg.ga.threads,
+            cfg.ga.lockstep,
+        )?),
+        Some(c) => {
+            let run_id = dir
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_else(|| dir.display().to_string());
+            Box::new(RedisEvaluator::new(cfg, &run_id, c)?)
+        }
+    })
 }
 
 fn json<T: serde::Serialize>(what: &'static str, v: &T, pretty: bool) -> Result<String, RunError> {
@@ -87,9 +112,8 @@ pub fn train(
     create_new_dir(&dir)?;
     write_atomic(&dir.join(CONFIG_FILE), cfg.to_toml().as_bytes())?;
     start_logs(&dir)?;
-    let mut eval = LocalEvaluator::new(&cfg.env, &cfg.net, cfg.ga.threads, cfg.ga.lockstep)?;
-    let io = eval.io();
-    run_loop(GaState::new(cfg), &dir, &mut eval, io, opts)?;
+    let mut eval = evaluator(&cfg, &dir, opts)?;
+    run_loop(GaState::new(cfg), &dir, eval.as_mut(), opts)?;
     Ok(dir)
 }
 
@@ -137,10 +161,8 @@ pub fn resume(dir: &Path, opts: &RunOptions) -> Result<(), RunError> {
     } else {
         truncate_logs(dir, state.generation)?;
     }
-    let cfg = &state.config;
-    let mut eval = LocalEvaluator::new(&cfg.env, &cfg.net, cfg.ga.threads, cfg.ga.lockstep)?;
-    let io = eval.io();
-    run_loop(state, dir, &mut eval, io, opts)
+    let mut eval = evaluator(&state.config, dir, opts)?;
+    run_loop(state, dir, eval.as_mut(), opts)
 }
 
 /// Keeps the header and the rows of generations `< keep`.
@@ -210,9 +232,9 @@ pub fn run_loop(
     state: GaState,
     dir: &Path,
     eval: &mut dyn Evaluator,
-    io: IoShape,
     opts: &RunOptions,
 ) -> Result<(), RunError> {
+    let io = eval.io();
     let cfg = state.config.clone();
     let multi = MultiProgress::new();
     if opts.quiet {
