@@ -293,7 +293,10 @@ fn next_entry(
         .count(1);
     let reply: Option<StreamReadReply> = link.run(
         |con| match con.xread_options(&[JOBS], &[id], &opts) {
-            Err(e) if e.code() == Some("NOGROUP") => ensure_group(con).map(|()| None),
+            // The stream was deleted (a new session) or lost (Redis restarted).
+            Err(e) if matches!(e.code(), Some("NOGROUP") | Some("UNBLOCKED")) => {
+                ensure_group(con).map(|()| None)
+            }
             other => other,
         },
         ensure_group,

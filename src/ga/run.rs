@@ -109,10 +109,14 @@ pub fn train(
     let dir = dir
         .map(Path::to_path_buf)
         .unwrap_or_else(|| root.join(run_name(&cfg)));
+    if dir.exists() {
+        return Err(FileError::Exists(dir).into());
+    }
+    // The evaluator first: an unreachable cluster or a missing ROM leaves no folder.
+    let mut eval = evaluator(&cfg, &dir, opts)?;
     create_new_dir(&dir)?;
     write_atomic(&dir.join(CONFIG_FILE), cfg.to_toml().as_bytes())?;
     start_logs(&dir)?;
-    let mut eval = evaluator(&cfg, &dir, opts)?;
     run_loop(GaState::new(cfg), &dir, eval.as_mut(), opts)?;
     Ok(dir)
 }
