@@ -30,6 +30,8 @@ pkg-config --exists fontconfig freetype2 2>/dev/null || need_apt+=(libfontconfig
 [ -d /usr/share/fonts/truetype/dejavu ] || need_apt+=(fonts-dejavu-core)
 # Distributed evaluation (deepga worker --redis) and its tests need redis-server (7.x; brings redis-cli).
 command -v redis-server >/dev/null 2>&1 || need_apt+=(redis-server)
+# openssl makes the throwaway certificates of the TLS test.
+command -v openssl >/dev/null 2>&1 || need_apt+=(openssl)
 if [ ${#need_apt[@]} -gt 0 ]; then
   log "installing Debian packages: ${need_apt[*]}"
   command -v apt-get >/dev/null 2>&1 || die "apt-get not found: install ${need_apt[*]} by hand"

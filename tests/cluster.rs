@@ -409,3 +409,123 @@ fn an_open_server_is_named_once_and_still_served() {
     assert_eq!(err.matches("needs no password").count(), 1, "{err}");
     assert_eq!(outcome(&local), outcome(&dir));
 }
+
+/// A TLS-only redis-server with a certificate from a throwaway CA (openssl).
+struct TlsServer {
+    child: Child,
+    port: u16,
+    dir: PathBuf,
+}
+
+impl Drop for TlsServer {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+fn tls_server(password: &str) -> TlsServer {
+    let dir = tempdir("tls-server");
+    let script = format!(
+        "umask 077
+        openssl req -x509 -newkey ec -pkeyopt ec_paramgen_curve:P-256 -nodes -keyout ca.key -out ca.crt -days 2 -subj '/CN=deepga test CA'
+        openssl req -newkey ec -pkeyopt ec_paramgen_curve:P-256 -nodes -keyout server.key -out server.csr -subj '/CN=localhost'
+        printf 'subjectAltName=IP:127.0.0.1,DNS:localhost\\nextendedKeyUsage=serverAuth\\n' > server.ext
+        openssl x509 -req -in server.csr -CA ca.crt -CAkey ca.key -CAcreateserial -out server.crt -days 2 -extfile server.ext
+        printf 'requirepass \"{password}\"\\n' > redis.conf"
+    );
+    let ok = Command::new("sh")
+        .args(["-ec", &script])
+        .current_dir(&dir)
+        .stderr(Stdio::null())
+        .status()
+        .expect("openssl (scripts/setup.sh installs it)");
+    assert!(ok.success(), "making the test certificates failed");
+    let port = redis_support::free_port();
+    let child = Command::new("redis-server")
+        .arg(dir.join("redis.conf"))
+        .args([
+            "--port",
+            "0",
+            "--tls-port",
+            &port.to_string(),
+            "--bind",
+            "127.0.0.1",
+        ])
+        .args([
+            "--save",
+            "",
+            "--appendonly",
+            "no",
+            "--tls-auth-clients",
+            "no",
+        ])
+        .args([
+            "--tls-cert-file",
+            "server.crt",
+            "--tls-key-file",
+            "server.key",
+        ])
+        .args(["--tls-ca-cert-file", "ca.crt"])
+        .current_dir(&dir)
+        .stdout(Stdio::null())
+        .spawn()
+        .expect("redis-server not found: run scripts/setup.sh");
+    let t = Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            t.elapsed() < Duration::from_secs(10),
+            "the TLS server did not start"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    TlsServer { child, port, dir }
+}
+
+#[test]
+fn rediss_with_a_private_ca_carries_the_run() {
+    let o = tiny(600, 1);
+    let local = local_run(&o, "localtls");
+    let server = tls_server("tls-secret");
+    let url = format!("rediss://127.0.0.1:{}", server.port);
+    let ca = server.dir.join("ca.crt");
+    let run = |args: &[&str]| {
+        let mut c = Command::new(BIN);
+        c.args(args)
+            .env("DEEPGA_REDIS_PASSWORD", "tls-secret")
+            .env("DEEPGA_REDIS_CA_FILE", &ca);
+        c
+    };
+    let _w = Procs(vec![run(&[
+        "worker",
+        "--redis",
+        &url,
+        "--threads",
+        "1",
+        "--quiet",
+    ])
+    .stdout(Stdio::null())
+    .stderr(Stdio::null())
+    .spawn()
+    .unwrap()]);
+    let dir = tempdir("disttls").join("run");
+    let d = dir.display().to_string();
+    let out = run(&master_args(&url, &d, &o)).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(outcome(&local), outcome(&dir));
+    // Without the CA the certificate is refused: a one-line error, no hang.
+    let out = Command::new(BIN)
+        .args(["worker", "--redis", &url, "--quiet"])
+        .env("DEEPGA_REDIS_PASSWORD", "tls-secret")
+        .env_remove("DEEPGA_REDIS_CA_FILE")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+}
