@@ -182,6 +182,13 @@ pub enum Cmd {
         /// Individuals per end-to-end measurement.
         #[arg(long, default_value_t = 8)]
         individuals: usize,
+        /// Also measure the cluster on this Redis (overhead per job, dispatch capacity,
+        /// projected overhead at scale, worker-process scaling).
+        #[arg(long, value_name = "URL")]
+        redis: Option<String>,
+        /// Only the cluster measurements (with --redis).
+        #[arg(long)]
+        cluster_only: bool,
     },
     /// Score an elite over independent no-op episodes; writes a JSON report.
     Eval {
@@ -304,12 +311,16 @@ pub fn run() -> Result<ExitCode> {
             steps,
             forwards,
             individuals,
+            redis,
+            cluster_only,
         } => {
             bench::run(&bench::BenchOptions {
                 game,
                 steps,
                 forwards,
                 individuals,
+                redis,
+                cluster_only,
             })?;
         }
         Cmd::Eval {

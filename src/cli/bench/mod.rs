@@ -11,7 +11,7 @@ use deepga::nn::{Arch, IoShape, NetConfig, Network, RecurrentImpl};
 use std::time::Instant;
 
 /// How a target reads in the report.
-fn verdict(ok: bool) -> &'static str {
+pub(crate) fn verdict(ok: bool) -> &'static str {
     if ok {
         "met"
     } else {
@@ -40,7 +40,13 @@ pub struct BenchOptions {
     pub forwards: usize,
     /// Individuals per end-to-end measurement.
     pub individuals: usize,
+    /// Measure the cluster on this Redis too.
+    pub redis: Option<String>,
+    /// Only the cluster section.
+    pub cluster_only: bool,
 }
+
+mod cluster;
 
 /// One row of the report.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -468,9 +474,16 @@ fn rc_section(opts: &BenchOptions, rows: &mut Vec<Row>) -> Result<()> {
 pub fn run(opts: &BenchOptions) -> Result<Vec<Row>> {
     tch::set_num_threads(1);
     let mut rows = Vec::new();
-    let parts = components(opts, &mut rows)?;
-    end_to_end_section(opts, &parts, &mut rows)?;
-    lockstep_section(opts, &parts.cfgs, &mut rows)?;
-    rc_section(opts, &mut rows)?;
+    if !opts.cluster_only {
+        let parts = components(opts, &mut rows)?;
+        end_to_end_section(opts, &parts, &mut rows)?;
+        lockstep_section(opts, &parts.cfgs, &mut rows)?;
+        rc_section(opts, &mut rows)?;
+    }
+    match &opts.redis {
+        Some(url) => cluster::section(&opts.game, url, &mut rows)?,
+        None if opts.cluster_only => anyhow::bail!("--cluster-only needs --redis URL"),
+        None => {}
+    }
     Ok(rows)
 }

@@ -1,0 +1,219 @@
+//! `deepga bench --redis URL`: the cluster's costs, measured against a real Redis.
+//!
+//! 1. the overhead per job: one batch played by one in-process worker thread over Redis
+//!    against the same batch on one local thread;
+//! 2. the master's dispatch capacity: no-op jobs answered at once by simulated workers
+//!    (a lower bound: the simulated workers share this machine's two cores);
+//! 3. from those, the projected overhead of a population-1000 Large-net generation on
+//!    720 worker cores, against the compute time of that generation;
+//! 4. the scaling from one to two `deepga worker` processes on this machine.
+use super::{verdict, Row};
+use anyhow::{Context, Result};
+use deepga::cluster::master::RedisEvaluator;
+use deepga::cluster::worker::{serve, WorkerOptions};
+use deepga::cluster::ClusterOptions;
+use deepga::config::{Config, DEFAULT_CONFIG};
+use deepga::eval::{Batch, Evaluator, Job, LocalEvaluator, Phase};
+use deepga::genome::{Genome, Recipe};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// Population and worker cores of the projection (Such et al.'s scale).
+const POPULATION: usize = 1000;
+const CORES: usize = 720;
+
+fn config(game: &str, arch: &str) -> Result<Config> {
+    let o = [
+        format!("net.arch={arch}"),
+        "ga.threads=1".to_string(),
+        "ga.lockstep=1".to_string(),
+    ];
+    let mut cfg = Config::from_str_with(DEFAULT_CONFIG, "bench", &o)?;
+    if let deepga::config::EnvConfig::Atari(a) = &mut cfg.env {
+        a.game = game.to_string();
+    }
+    Ok(cfg)
+}
+
+/// `n` training jobs: children of one parent, one episode each.
+fn batch(generation: u64, n: usize, frame_cap: u64) -> Batch {
+    Batch {
+        generation,
+        phase: Phase::Train,
+        sigma: 0.002,
+        pool: vec![Genome::new(1)],
+        jobs: (0..n as u64)
+            .map(|i| Job {
+                recipe: Recipe::Mutate {
+                    parent: 0,
+                    seed: 100 + i,
+                },
+                episode_seeds: vec![i],
+                frame_cap,
+            })
+            .collect(),
+    }
+}
+
+/// In-process workers until the returned flag is set.
+fn spawn_workers(
+    opts: &ClusterOptions,
+    threads: usize,
+    simulate: bool,
+) -> (Arc<AtomicBool>, std::thread::JoinHandle<()>) {
+    let stop = Arc::new(AtomicBool::new(false));
+    let w = WorkerOptions {
+        cluster: opts.clone(),
+        threads,
+        name: Some(format!("bench-{}", if simulate { "sim" } else { "real" })),
+        simulate,
+        quiet: true,
+        stop: Some(stop.clone()),
+    };
+    let handle = std::thread::spawn(move || {
+        if let Err(e) = serve(&w) {
+            eprintln!("bench worker: {e}");
+        }
+    });
+    (stop, handle)
+}
+
+fn timed(eval: &mut dyn Evaluator, b: &Batch) -> Result<(f64, u64)> {
+    let t = Instant::now();
+    let r = eval.evaluate(b, &|_| {})?;
+    Ok((
+        t.elapsed().as_secs_f64(),
+        r.iter().flatten().map(|e| e.frames).sum(),
+    ))
+}
+
+/// The cluster section of the bench.
+pub fn section(game: &str, url: &str, rows: &mut Vec<Row>) -> Result<()> {
+    let mut opts = ClusterOptions::from_env(url)?;
+    opts.claim_timeout = std::time::Duration::from_secs(60);
+    println!();
+    println!("cluster (Redis at {}):", deepga::cluster::redacted(url));
+
+    // 1. Overhead per job: the same batch, one thread, locally and over Redis.
+    let small = config(game, "small")?;
+    let jobs = 48;
+    let b = batch(0, jobs, 400);
+    let mut local = LocalEvaluator::new(&small.env, &small.net, 1, 1)?;
+    timed(&mut local, &batch(0, 2, 400))?; // warm-up
+    let (t_local, f_local) = timed(&mut local, &b)?;
+    let mut master = RedisEvaluator::new(&small, "bench-overhead", &opts)?;
+    let (stop, h) = spawn_workers(&opts, 1, false);
+    timed(&mut master, &batch(0, 2, 400))?; // warm-up (the worker builds its pool)
+    let (t_redis, f_redis) = timed(&mut master, &batch(1, jobs, 400))?;
+    stop.store(true, Ordering::Relaxed);
+    h.join().ok();
+    anyhow::ensure!(
+        f_local == f_redis,
+        "the same batch played different frames over Redis"
+    );
+    let per_job = (t_redis - t_local) / jobs as f64;
+    println!(
+        "  overhead per job (small net, {jobs} jobs of one {:.0}-frame episode, 1 thread): {:.2} ms ({:.1} ms local vs {:.1} ms over Redis per job)",
+        f_local as f64 / jobs as f64,
+        per_job * 1e3,
+        t_local * 1e3 / jobs as f64,
+        t_redis * 1e3 / jobs as f64
+    );
+    rows.push(Row {
+        component: "cluster overhead per job".into(),
+        micros: per_job * 1e6,
+        note: format!("{:.2}x local time", t_redis / t_local),
+    });
+
+    // 2. Dispatch capacity: no-op jobs, simulated workers.
+    let sim_threads = 4;
+    let n_sim = 4 * POPULATION;
+    let mut master = RedisEvaluator::new(&small, "bench-dispatch", &opts)?;
+    let (stop, h) = spawn_workers(&opts, sim_threads, true);
+    timed(&mut master, &batch(0, 50, 400))?;
+    let (t_sim, _) = timed(&mut master, &batch(1, n_sim, 400))?;
+    stop.store(true, Ordering::Relaxed);
+    h.join().ok();
+    let capacity = n_sim as f64 / t_sim;
+    println!(
+        "  dispatch capacity: {capacity:.0} jobs/s ({n_sim} no-op jobs, {sim_threads} simulated worker threads on this machine: a lower bound)"
+    );
+    rows.push(Row {
+        component: "cluster dispatch (no-op jobs)".into(),
+        micros: 1e6 / capacity,
+        note: format!("{capacity:.0} jobs/s"),
+    });
+
+    // 3. Projection: a population-1000 Large-net generation on 720 worker cores.
+    let large = config(game, "large")?;
+    let mut l = LocalEvaluator::new(&large.env, &large.net, 1, 1)?;
+    timed(&mut l, &batch(0, 1, 20_000))?;
+    let probe = 4;
+    let (t_large, f_large) = timed(&mut l, &batch(0, probe, 20_000))?;
+    let t_episode = t_large / probe as f64;
+    let episodes = POPULATION + 10 * 30;
+    let jobs_per_gen = POPULATION + 10 * 4; // validation in lockstep runs of 8
+    let compute = episodes as f64 * t_episode / CORES as f64;
+    let overhead = jobs_per_gen as f64 / capacity + 2.0 * per_job.max(0.0);
+    let share = overhead / compute;
+    println!(
+        "  projected, population {POPULATION} Large net on {CORES} cores: {:.2} s compute per generation ({episodes} episodes of {:.0} frames, {:.2} s each), {:.3} s dispatch: {:.1} % overhead (target <= 5 %: {})",
+        compute,
+        f_large as f64 / probe as f64,
+        t_episode,
+        overhead,
+        100.0 * share,
+        verdict(share <= 0.05)
+    );
+    // Short episodes make the generation cheaper and the dispatch share larger: the
+    // episode length at which it reaches 5 %.
+    let frames_per_s = f_large as f64 / t_large;
+    let break_even = overhead / 0.05 * CORES as f64 / episodes as f64 * frames_per_s;
+    println!(
+        "  the dispatch share reaches 5 % for episodes of {break_even:.0} frames (Large net at {frames_per_s:.0} frames/s per core)"
+    );
+    rows.push(Row {
+        component: "cluster projected overhead (1000 x Large, 720 cores)".into(),
+        micros: overhead * 1e6,
+        note: format!("{:.1} % of a generation", 100.0 * share),
+    });
+
+    // 4. Scaling: one and two worker processes on this machine.
+    let exe = std::env::current_exe().context("the deepga binary")?;
+    let mut rate = [0f64; 2];
+    for (k, procs) in [1usize, 2].into_iter().enumerate() {
+        let mut master = RedisEvaluator::new(&small, &format!("bench-scaling-{procs}"), &opts)?;
+        let mut children = Vec::new();
+        for i in 0..procs {
+            children.push(
+                std::process::Command::new(&exe)
+                    .args(["worker", "--redis", url, "--threads", "1", "--quiet"])
+                    .args(["--name", &format!("bench-{procs}-{i}")])
+                    .stdout(std::process::Stdio::null())
+                    .stderr(std::process::Stdio::null())
+                    .spawn()
+                    .context("starting a worker process")?,
+            );
+        }
+        timed(&mut master, &batch(0, 2 * procs, 400))?;
+        let (t, f) = timed(&mut master, &batch(1, 32, 2_000))?;
+        for mut c in children {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        rate[k] = f as f64 / t;
+    }
+    println!(
+        "  scaling, small net: 2 worker processes {:.0} f/s vs 1 {:.0} f/s = {:.2}x",
+        rate[1],
+        rate[0],
+        rate[1] / rate[0]
+    );
+    rows.push(Row {
+        component: "cluster 2 worker processes".into(),
+        micros: 1e6 / rate[1],
+        note: format!("{:.2}x one process", rate[1] / rate[0]),
+    });
+    Ok(())
+}
