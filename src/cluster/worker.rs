@@ -367,14 +367,18 @@ fn thread_loop(shared: &Shared, worker: &mut Worker, consumer: &str) -> Result<(
             link.call(|con| ack(con, &id))?;
             continue;
         }
-        let Some(params) = pool_params(shared, &mut link, &msg)? else {
-            link.call(|con| ack(con, &id))?;
-            continue;
-        };
+        // Heartbeats from here on: building a late joiner's pool can take a while.
         let key = format!("{id} {consumer}");
         if let Ok(mut v) = shared.inflight.lock() {
             v.push(key.clone());
         }
+        let Some(params) = pool_params(shared, &mut link, &msg)? else {
+            if let Ok(mut v) = shared.inflight.lock() {
+                v.retain(|k| *k != key);
+            }
+            link.call(|con| ack(con, &id))?;
+            continue;
+        };
         let episodes = if shared.opts.simulate {
             msg.job
                 .episode_seeds
