@@ -287,3 +287,60 @@ fn the_bridge_builder_drowns_without_the_act_flag() {
         "{res:?}"
     );
 }
+
+#[test]
+fn small_worlds_follow_the_scaling_rules_for_every_size() {
+    use deepga::rc::world::{ResourceRow, Shape};
+    for n in 4..=20usize {
+        for row in [ResourceRow::Half, ResourceRow::HalfMinusOne] {
+            let shape = Shape::new(n, row).unwrap();
+            let river = shape.river_x();
+            for seed in 0..200u64 {
+                for w in 0..=3u8 {
+                    let world = World::generate_sized(seed, w, shape).unwrap();
+                    let wu = w as usize;
+                    let (rx, ry) = (shape.resource_x(w), shape.resource_y());
+                    assert_eq!(world.resource(), Some((rx, ry)), "n {n} w {w}");
+                    for y in 0..SIZE {
+                        for x in 0..SIZE {
+                            let c = world.get(x, y);
+                            if x >= n || y >= n {
+                                assert_eq!(c, Cell::Grass, "outside the {n} x {n} world");
+                                continue;
+                            }
+                            let water = (river..river + wu).contains(&x) && (x, y) != (rx, ry);
+                            assert_eq!(c == Cell::Water, water, "n {n} seed {seed} w {w}");
+                            if c == Cell::Stone {
+                                assert!(x <= river);
+                            }
+                        }
+                    }
+                    // All stones, unless column 0 was full and one of its cells was cleared.
+                    let stones = world.count(Cell::Stone);
+                    let want = n * n * 425 / 10_000 + wu;
+                    assert!(
+                        stones == want || stones + 1 == want,
+                        "n {n} w {w}: {stones} stones"
+                    );
+                    let traps = world.count(Cell::Trap);
+                    assert!(traps <= shape.trap_draws(w));
+                    let (sx, sy) = world.start();
+                    assert_eq!((sx, world.get(sx, sy)), (0, Cell::Grass));
+                    assert!(sy < n);
+                }
+            }
+        }
+    }
+    // Moves stop at the small world's edge.
+    let shape = Shape::new(4, ResourceRow::Half).unwrap();
+    let mut world = World::empty_sized(shape);
+    let mut s = AgentState {
+        x: 3,
+        y: 3,
+        carrying: false,
+        age: 0,
+    };
+    world.step(&mut s, Move::DownRight, false, 100);
+    assert_eq!((s.x, s.y), (3, 3));
+    assert_eq!(world.render_text(None).lines().count(), 4);
+}

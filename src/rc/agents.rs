@@ -27,7 +27,7 @@ use crate::rc::dn::{DnTable, ObjectDn, PixelDn, OBJECT_DN_WEIGHTS, PIXEL_DN_WEIG
 use crate::rc::movement::{static_move, MovNet, MoveDecision, MOV_WEIGHTS};
 use crate::rc::shunting::{Landscape, SmModel, KERNEL_WEIGHTS};
 use crate::rc::world::{
-    derive_seed, world_seed, AgentState, Cell, Death, Move, StepOutcome, World, CELLS,
+    derive_seed, world_seed, AgentState, Cell, Death, Move, Shape, StepOutcome, World, CELLS,
     WORLDS_PER_RUN,
 };
 
@@ -106,7 +106,17 @@ pub fn play_world<A: RcAgent + ?Sized>(
 /// Plays worlds 0..4 of the run `run_seed`, stopping at the first failure; returns the
 /// score (worlds completed, 0..=4).
 pub fn play_run<A: RcAgent + ?Sized>(agent: &mut A, run_seed: u64, step_limit: u32) -> u32 {
-    let mut world = World::empty();
+    play_run_sized(agent, run_seed, step_limit, Shape::default())
+}
+
+/// [`play_run`] in worlds of the given shape (same world seeds).
+pub fn play_run_sized<A: RcAgent + ?Sized>(
+    agent: &mut A,
+    run_seed: u64,
+    step_limit: u32,
+    shape: Shape,
+) -> u32 {
+    let mut world = World::empty_sized(shape);
     for k in 0..WORLDS_PER_RUN {
         world.regenerate_checked_k(world_seed(run_seed, k), k);
         if !play_world(agent, &mut world, step_limit, None).completed() {
@@ -128,11 +138,22 @@ pub fn fitness<A: RcAgent + ?Sized>(
     runs: usize,
     step_limit: u32,
 ) -> f64 {
+    fitness_sized(agent, eval_seed, runs, step_limit, Shape::default())
+}
+
+/// [`fitness`] in worlds of the given shape.
+pub fn fitness_sized<A: RcAgent + ?Sized>(
+    agent: &mut A,
+    eval_seed: u64,
+    runs: usize,
+    step_limit: u32,
+    shape: Shape,
+) -> f64 {
     if runs == 0 {
         return 0.0;
     }
     let total: u32 = (0..runs)
-        .map(|r| play_run(agent, run_seed(eval_seed, r), step_limit))
+        .map(|r| play_run_sized(agent, run_seed(eval_seed, r), step_limit, shape))
         .sum();
     total as f64 / runs as f64
 }

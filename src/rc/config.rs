@@ -60,13 +60,43 @@ pub enum ConfigError {
 pub struct WorldConfig {
     /// Steps per world before death by age (100; the authors' code used 200).
     pub step_limit: u32,
+    /// World side `N` (4..=20; default 20). The modular agents of chapters 3, 5 and 6 need
+    /// 20; chapter 4's NEAT and HyperNEAT agents take any size.
+    pub size: usize,
+    /// Resource row: `half` (`N / 2`, default) or `half_minus_one` (the chapter-4 code).
+    pub resource_row: crate::rc::world::ResourceRow,
 }
 
 impl Default for WorldConfig {
     fn default() -> Self {
         WorldConfig {
             step_limit: DEFAULT_STEP_LIMIT,
+            size: crate::rc::world::SIZE,
+            resource_row: crate::rc::world::ResourceRow::Half,
         }
+    }
+}
+
+impl WorldConfig {
+    /// Checks `step_limit` and `size`.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        range(
+            "world.step_limit",
+            self.step_limit,
+            (1..=100_000).contains(&self.step_limit),
+            "1..=100000",
+        )?;
+        range(
+            "world.size",
+            self.size,
+            (crate::rc::world::MIN_SIZE..=crate::rc::world::SIZE).contains(&self.size),
+            "4..=20 (the world's side N)",
+        )
+    }
+
+    /// The world shape.
+    pub fn shape(&self) -> crate::rc::world::Shape {
+        crate::rc::world::Shape::new(self.size, self.resource_row).unwrap_or_default()
     }
 }
 
@@ -205,12 +235,13 @@ impl ExperimentConfig {
             name_ok,
             "a non-empty name of letters, digits, '_' and '-'",
         )?;
-        let w = &self.world;
+        self.world.validate()?;
         range(
-            "world.step_limit",
-            w.step_limit,
-            (1..=100_000).contains(&w.step_limit),
-            "1..=100000",
+            "world.size",
+            self.world.size,
+            self.world.size == crate::rc::world::SIZE,
+            "20 for the modular agents (their SM works on the 20 x 20 grid; \
+             smaller worlds are for the NEAT and HyperNEAT configs)",
         )?;
         let g = &self.ga;
         range(

@@ -13,7 +13,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::rc::agents::{play_world, RcAgent, WorldResult};
-use crate::rc::world::{derive_seed, Death, World, MAX_WIDTH};
+use crate::rc::world::{derive_seed, Death, Shape, World, MAX_WIDTH};
 
 /// The fixed constant the Robustness Test's seeds derive from.
 pub const ROBUSTNESS_SEED: u64 = 0x5243_2d52_4f42_5553; // "RC-ROBUS"
@@ -30,6 +30,15 @@ pub fn robustness_world(i: usize) -> World {
     let mut w = World::empty();
     // Width 3 is valid.
     let _ = w.regenerate(robustness_world_seed(i), MAX_WIDTH);
+    w
+}
+
+/// Robustness-Test world `i` at river width `width` in worlds of `shape` (the same seed
+/// list; at width 3 and 20 x 20 this is [`robustness_world`]). Figure 4.7 plays every
+/// width.
+pub fn robustness_world_sized(i: usize, width: u8, shape: Shape) -> World {
+    let mut w = World::empty_sized(shape);
+    let _ = w.regenerate(robustness_world_seed(i), width.min(MAX_WIDTH));
     w
 }
 
@@ -141,6 +150,30 @@ where
     F: Fn() -> A + Sync,
     P: Fn(u64) + Sync,
 {
+    play_robustness_worlds_sized(
+        make_agent,
+        worlds,
+        MAX_WIDTH,
+        Shape::default(),
+        step_limit,
+        progress,
+    )
+}
+
+/// [`play_robustness_worlds`] at river width `width` in worlds of `shape`.
+pub fn play_robustness_worlds_sized<A, F, P>(
+    make_agent: F,
+    worlds: usize,
+    width: u8,
+    shape: Shape,
+    step_limit: u32,
+    progress: P,
+) -> Vec<WorldResult>
+where
+    A: RcAgent,
+    F: Fn() -> A + Sync,
+    P: Fn(u64) + Sync,
+{
     const CHUNK: usize = 100;
     let chunks: Vec<Vec<WorldResult>> = (0..worlds.div_ceil(CHUNK))
         .into_par_iter()
@@ -150,7 +183,7 @@ where
             let hi = (lo + CHUNK).min(worlds);
             let out: Vec<WorldResult> = (lo..hi)
                 .map(|i| {
-                    let mut w = robustness_world(i);
+                    let mut w = robustness_world_sized(i, width, shape);
                     play_world(&mut agent, &mut w, step_limit, None)
                 })
                 .collect();

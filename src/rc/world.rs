@@ -1,6 +1,9 @@
 //! The River Crossing world: generation, the step rules and text rendering.
 //!
-//! Everything here follows the rules in `docs/rc-task.md`:
+//! Everything here follows the rules in `docs/rc-task.md`. The default world is 20 x 20;
+//! chapter 4's smaller worlds (side `N` in 4..=20, [`World::generate_sized`]) scale the
+//! counts and columns as [`Shape`] describes, and at `N = 20` every formula gives the
+//! constants below, so the 20 x 20 world is unchanged:
 //! - a 20 x 20 grid indexed `(x, y)`, `x` = column (west to east), `y` = row, stored
 //!   row-major (`y * 20 + x`);
 //! - world `k` has a river of width `w = k` in the columns `14 .. 14 + w`;
@@ -9,6 +12,10 @@
 //!   `(19 - (5 - w) / 2, 10)` (placed last), the start at `x = 0`, `y` uniform, redrawn
 //!   until grass;
 //! - one time step: move, act, then resource / trap / water / age (see [`World::step`]).
+//!
+//! In a small world column 0 can fill up with stones and traps; then one of its cells,
+//! drawn uniformly, is cleared to grass before the start is drawn (never at 20 x 20 in
+//! practice; the check draws nothing, so 20 x 20 worlds are unchanged).
 //!
 //! # Seeds
 //! A world is a pure function of `(world seed, w)`: [`World::generate`] seeds a
@@ -39,6 +46,92 @@ pub const RESOURCE_Y: usize = 10;
 pub const DEFAULT_STEP_LIMIT: u32 = 100;
 /// Worlds per run (widths 0, 1, 2, 3).
 pub const WORLDS_PER_RUN: usize = 4;
+
+/// Smallest world side.
+pub const MIN_SIZE: usize = 4;
+
+/// Where the resource's row is: `N / 2` *(default; 10 at N = 20, as in `docs/rc-task.md`)*
+/// or `N / 2 - 1` (the chapter-4 author's code, 9 at N = 20).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ResourceRow {
+    #[default]
+    Half,
+    HalfMinusOne,
+}
+
+/// The world's side and the layout rules that follow from it (chapter 4):
+/// - river from column `N/2 + (N/2 - 2)/2` (`N - 3` when `N/2 + 2 == N`, i.e. 1 at N = 4);
+/// - traps: `max(1, floor(0.0175 N^2))` draws (none at N = 4 with width 3, as in the
+///   author's code);
+/// - stones: `floor(0.0425 N^2) + w`, on grass with `x <=` the river column;
+/// - resource column `N - 1 - floor((N - 1 - (river + w)) / 2)` (division truncating
+///   towards zero, as in C), row per [`ResourceRow`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Shape {
+    n: usize,
+    row: ResourceRow,
+}
+
+impl Default for Shape {
+    fn default() -> Self {
+        Shape {
+            n: SIZE,
+            row: ResourceRow::Half,
+        }
+    }
+}
+
+impl Shape {
+    /// A world of side `n` (4..=20).
+    pub fn new(n: usize, row: ResourceRow) -> Result<Shape, WorldError> {
+        if !(MIN_SIZE..=SIZE).contains(&n) {
+            return Err(WorldError::Size(n));
+        }
+        Ok(Shape { n, row })
+    }
+    /// Side length `N`.
+    pub fn n(&self) -> usize {
+        self.n
+    }
+    /// Resource-row rule.
+    pub fn resource_row_rule(&self) -> ResourceRow {
+        self.row
+    }
+    /// First water column.
+    pub fn river_x(&self) -> usize {
+        let n = self.n;
+        if n / 2 + 2 == n {
+            n - 3
+        } else {
+            n / 2 + (n / 2 - 2) / 2
+        }
+    }
+    /// Trap draws for width `w`.
+    pub fn trap_draws(&self, w: u8) -> usize {
+        if self.n == 4 && w == 3 {
+            return 0;
+        }
+        (self.n * self.n * 175 / 10_000).max(1)
+    }
+    /// Stones for width `w`.
+    pub fn stones(&self, w: u8) -> usize {
+        self.n * self.n * 425 / 10_000 + w as usize
+    }
+    /// Resource column for width `w`.
+    pub fn resource_x(&self, w: u8) -> usize {
+        let last = self.n as i64 - 1;
+        let gap = (last - (self.river_x() as i64 + w as i64)) / 2; // truncates like C
+        (last - gap) as usize
+    }
+    /// Resource row.
+    pub fn resource_y(&self) -> usize {
+        match self.row {
+            ResourceRow::Half => self.n / 2,
+            ResourceRow::HalfMinusOne => self.n / 2 - 1,
+        }
+    }
+}
 
 /// Tag mixed into a run seed to get its world seeds.
 const WORLD_TAG: u64 = 0x5743_574F_524C_4400; // "WCWORLD"
@@ -204,6 +297,8 @@ pub struct AgentState {
 pub enum WorldError {
     #[error("river width {0} is out of range: expected 0..=3")]
     Width(u8),
+    #[error("world size {0} is out of range: set it to 4..=20")]
+    Size(usize),
 }
 
 /// One RC world: the grid, its river width and the agent's start cell.
@@ -212,6 +307,7 @@ pub struct World {
     cells: [Cell; CELLS],
     width: u8,
     start: (usize, usize),
+    shape: Shape,
 }
 
 /// The RC Task's seed derivation ([`crate::seed::derive_chain`]).
@@ -240,7 +336,33 @@ impl World {
             cells: [Cell::Grass; CELLS],
             width: 0,
             start: (0, 0),
+            shape: Shape::default(),
         }
+    }
+
+    /// An all-grass world of the given shape (cells outside `N x N` are never used).
+    pub fn empty_sized(shape: Shape) -> World {
+        World {
+            shape,
+            ..World::empty()
+        }
+    }
+
+    /// Generates the world of river width `width` and shape `shape` from `seed`.
+    pub fn generate_sized(seed: u64, width: u8, shape: Shape) -> Result<World, WorldError> {
+        let mut world = World::empty_sized(shape);
+        world.regenerate(seed, width)?;
+        Ok(world)
+    }
+
+    /// The world's shape.
+    pub fn shape(&self) -> Shape {
+        self.shape
+    }
+
+    /// Side length `N` (20 unless built by [`World::generate_sized`]).
+    pub fn n(&self) -> usize {
+        self.shape.n
     }
 
     /// Generates the world of river width `width` from `seed` (a pure function).
@@ -273,17 +395,20 @@ impl World {
         }
         self.width = width;
         self.cells = [Cell::Grass; CELLS];
+        let shape = self.shape;
+        let n = shape.n;
         let w = width as usize;
-        for y in 0..SIZE {
-            for x in RIVER_X..RIVER_X + w {
+        let river = shape.river_x();
+        for y in 0..n {
+            for x in river..(river + w).min(n) {
                 self.cells[idx(x, y)] = Cell::Water;
             }
         }
-        let res = idx(resource_x(width), RESOURCE_Y);
-        for _ in 0..TRAP_DRAWS {
+        let res = idx(shape.resource_x(width), shape.resource_y());
+        for _ in 0..shape.trap_draws(width) {
             loop {
-                let x = rng.random_range(0..SIZE);
-                let y = rng.random_range(0..SIZE);
+                let x = rng.random_range(0..n);
+                let y = rng.random_range(0..n);
                 let i = idx(x, y);
                 if self.cells[i] != Cell::Water && i != res {
                     self.cells[i] = Cell::Trap;
@@ -291,10 +416,10 @@ impl World {
                 }
             }
         }
-        for _ in 0..BASE_STONES + w {
+        for _ in 0..shape.stones(width) {
             loop {
-                let x = rng.random_range(0..=RIVER_X);
-                let y = rng.random_range(0..SIZE);
+                let x = rng.random_range(0..=river);
+                let y = rng.random_range(0..n);
                 let i = idx(x, y);
                 if self.cells[i] == Cell::Grass {
                     self.cells[i] = Cell::Stone;
@@ -303,8 +428,14 @@ impl World {
             }
         }
         self.cells[res] = Cell::Resource;
+        if (0..n).all(|y| self.cells[idx(0, y)] != Cell::Grass) {
+            // Only possible in small worlds (column 0 filled with stones and traps): the
+            // start cell is cleared to grass. No draw is spent on the check.
+            let y = rng.random_range(0..n);
+            self.cells[idx(0, y)] = Cell::Grass;
+        }
         loop {
-            let y = rng.random_range(0..SIZE);
+            let y = rng.random_range(0..n);
             if self.cells[idx(0, y)] == Cell::Grass {
                 self.start = (0, y);
                 break;
@@ -325,7 +456,7 @@ impl World {
 
     /// Sets the start cell (tools and tests).
     pub fn set_start(&mut self, x: usize, y: usize) {
-        self.start = (x.min(SIZE - 1), y.min(SIZE - 1));
+        self.start = (x.min(self.shape.n - 1), y.min(self.shape.n - 1));
     }
 
     /// The agent's state at the start of this world.
@@ -354,9 +485,17 @@ impl World {
         &self.cells
     }
 
-    /// Number of cells holding `kind`.
+    /// Number of cells holding `kind` (inside the `N x N` world).
     pub fn count(&self, kind: Cell) -> usize {
-        self.cells.iter().filter(|&&c| c == kind).count()
+        let n = self.shape.n;
+        (0..n)
+            .map(|y| {
+                self.cells[y * SIZE..y * SIZE + n]
+                    .iter()
+                    .filter(|&&c| c == kind)
+                    .count()
+            })
+            .sum()
     }
 
     /// The resource's position, if there is one.
@@ -385,7 +524,8 @@ impl World {
         let (dx, dy) = mv.delta();
         let nx = state.x as i32 + dx;
         let ny = state.y as i32 + dy;
-        if (0..SIZE as i32).contains(&nx) && (0..SIZE as i32).contains(&ny) {
+        let n = self.shape.n as i32;
+        if (0..n).contains(&nx) && (0..n).contains(&ny) {
             state.x = nx as usize;
             state.y = ny as usize;
         }
@@ -419,9 +559,10 @@ impl World {
     /// Text rendering: one line per row, `.` grass, `R` resource, `o` stone, `~` water,
     /// `X` trap, `@` the agent (`&` while carrying).
     pub fn render_text(&self, agent: Option<&AgentState>) -> String {
-        let mut s = String::with_capacity(CELLS + SIZE);
-        for y in 0..SIZE {
-            for x in 0..SIZE {
+        let n = self.shape.n;
+        let mut s = String::with_capacity(n * (n + 1));
+        for y in 0..n {
+            for x in 0..n {
                 let c = match agent {
                     Some(a) if a.x == x && a.y == y => {
                         if a.carrying {
@@ -443,6 +584,10 @@ impl World {
     pub fn fingerprint(&self) -> u64 {
         let mut bytes: Vec<u8> = self.cells.iter().map(|&c| c as u8).collect();
         bytes.extend([self.width, self.start.0 as u8, self.start.1 as u8]);
+        if self.shape != Shape::default() {
+            // Smaller worlds (and the other resource row) hash differently; 20 x 20 as before.
+            bytes.extend([self.shape.n as u8, self.shape.row as u8]);
+        }
         crate::seed::fnv1a(&bytes)
     }
 }
@@ -466,6 +611,36 @@ mod tests {
         assert_eq!(a, b);
         assert_ne!(a, World::generate(43, 3).unwrap());
         assert_eq!(World::generate(1, 4), Err(WorldError::Width(4)));
+    }
+
+    #[test]
+    fn shape_at_twenty_gives_the_fixed_constants() {
+        let s = Shape::default();
+        assert_eq!(s.river_x(), RIVER_X);
+        for w in 0..=3 {
+            assert_eq!(s.trap_draws(w), TRAP_DRAWS);
+            assert_eq!(s.stones(w), BASE_STONES + w as usize);
+            assert_eq!(s.resource_x(w), resource_x(w));
+        }
+        assert_eq!(s.resource_y(), RESOURCE_Y);
+    }
+
+    #[test]
+    fn small_shapes_follow_the_chapter_4_rules() {
+        let s4 = Shape::new(4, ResourceRow::HalfMinusOne).unwrap();
+        assert_eq!(s4.river_x(), 1);
+        assert_eq!(s4.trap_draws(3), 0);
+        assert_eq!(s4.trap_draws(2), 1);
+        assert_eq!(s4.stones(0), 0);
+        assert_eq!(s4.resource_x(3), 3);
+        assert_eq!(s4.resource_y(), 1);
+        let s10 = Shape::new(10, ResourceRow::Half).unwrap();
+        assert_eq!(s10.river_x(), 6);
+        assert_eq!(s10.trap_draws(0), 1);
+        assert_eq!(s10.stones(1), 5);
+        assert_eq!(s10.resource_x(0), 8);
+        assert_eq!(Shape::new(3, ResourceRow::Half), Err(WorldError::Size(3)));
+        assert_eq!(Shape::new(21, ResourceRow::Half), Err(WorldError::Size(21)));
     }
 
     #[test]
