@@ -10,6 +10,7 @@ use std::process::ExitCode;
 pub mod bench;
 pub mod elite;
 pub mod rc;
+pub mod rc_neat;
 pub mod report;
 pub mod train;
 

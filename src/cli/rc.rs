@@ -48,12 +48,20 @@ pub struct Overrides {
     /// Override world.step_limit.
     #[arg(long)]
     pub step_limit: Option<u32>,
+    /// World side N, 4..=20 (chapter-4 configs only; overrides world.size).
+    #[arg(long)]
+    pub size: Option<usize>,
+    /// Robustness-Test worlds per river width (chapter-4 configs only).
+    #[arg(long, default_value_t = 10_000)]
+    pub robustness_worlds: usize,
 }
 
 /// RC Task commands.
 #[derive(Debug, clap::Subcommand)]
 pub enum RcCommand {
     /// Evolve one agent with CONFIG, then run the Robustness Test on the best genome.
+    /// A config with a `method` key (configs/rc_task/neat/) evolves chapter 4's NEAT,
+    /// HyperNEAT or random landscape network, with a checkpoint every generation.
     Evolve {
         /// Experiment config (TOML), e.g. configs/rc_task/static_sm.toml.
         config: PathBuf,
@@ -83,7 +91,26 @@ pub enum RcCommand {
         #[command(flatten)]
         overrides: Overrides,
     },
-    /// Run the Robustness Test (10,000 fixed worlds at width 3) on a genome file.
+    /// Continue an interrupted chapter-4 run (`rc evolve` with a NEAT/HyperNEAT config)
+    /// from DIR/checkpoint.json.
+    Resume {
+        /// The run folder.
+        dir: PathBuf,
+        /// Robustness-Test worlds per river width.
+        #[arg(long, default_value_t = 10_000)]
+        robustness_worlds: usize,
+    },
+    /// Compare chapter-4 experiment folders: Table 4.3's means and Welch's t-test p for
+    /// every pair (and the robustness per river width, Table 4.4).
+    Compare {
+        /// Two or more folders written by `rc experiment`.
+        dirs: Vec<PathBuf>,
+        /// Also write the table (Markdown) to this file.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Run the Robustness Test (10,000 fixed worlds at width 3) on a genome file; a
+    /// chapter-4 champion (best_genome.json of a NEAT run) is tested at every width.
     Robustness {
         /// Genome file (JSON) written by `evolve`.
         genome: PathBuf,
@@ -155,7 +182,40 @@ pub fn run(cmd: RcCommand) -> Result<()> {
             seed,
             out,
             overrides,
+        } if super::rc_neat::is_neat_config(&config) => super::rc_neat::cmd_evolve(
+            &config,
+            seed,
+            out,
+            overrides.size,
+            overrides.max_generations,
+            overrides.robustness_worlds,
+        ),
+        RcCommand::Evolve {
+            config,
+            seed,
+            out,
+            overrides,
         } => cmd_evolve(&config, seed, out, overrides),
+        RcCommand::Resume {
+            dir,
+            robustness_worlds,
+        } => super::rc_neat::cmd_resume(&dir, robustness_worlds),
+        RcCommand::Compare { dirs, out } => super::rc_neat::cmd_compare(&dirs, out),
+        RcCommand::Experiment {
+            config,
+            seeds,
+            seed,
+            out,
+            overrides,
+        } if super::rc_neat::is_neat_config(&config) => super::rc_neat::cmd_experiment(
+            &config,
+            Some(seeds),
+            seed,
+            out,
+            overrides.size,
+            overrides.max_generations,
+            overrides.robustness_worlds,
+        ),
         RcCommand::Experiment {
             config,
             seeds,
@@ -163,6 +223,9 @@ pub fn run(cmd: RcCommand) -> Result<()> {
             out,
             overrides,
         } => cmd_experiment(&config, seeds, seed, out, overrides),
+        RcCommand::Robustness { genome, worlds, .. } if super::rc_neat::is_neat_file(&genome) => {
+            super::rc_neat::cmd_robustness(&genome, worlds)
+        }
         RcCommand::Robustness {
             genome,
             worlds,
@@ -176,6 +239,17 @@ pub fn run(cmd: RcCommand) -> Result<()> {
             robustness,
             genome,
         } => cmd_show(seed, width, run, robustness, genome),
+        RcCommand::Picture {
+            genome,
+            seed,
+            width,
+            cell_px,
+            out,
+            ..
+        } if super::rc_neat::is_neat_file(&genome) => {
+            check_width(width)?;
+            super::rc_neat::cmd_picture(&genome, seed, width, cell_px, &out)
+        }
         RcCommand::Picture {
             genome,
             kind,
@@ -214,11 +288,14 @@ fn load_config(path: &Path, o: Overrides) -> Result<ExperimentConfig> {
     if let Some(l) = o.step_limit {
         cfg.world.step_limit = l;
     }
+    if let Some(n) = o.size {
+        cfg.world.size = n;
+    }
     cfg.validate()?;
     Ok(cfg)
 }
 
-fn bar(len: u64, what: &str) -> ProgressBar {
+pub(crate) fn bar(len: u64, what: &str) -> ProgressBar {
     let pb = ProgressBar::new(len);
     let style = ProgressStyle::with_template(&format!(
         "{what} {{bar:30}} {{pos}}/{{len}} [{{elapsed_precise}}] {{msg}}"

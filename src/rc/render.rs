@@ -33,10 +33,11 @@ pub fn world_image(
     path: &[(usize, usize)],
     cell_px: u32,
 ) -> RgbImage {
-    let side = SIZE as u32 * cell_px;
+    let n = world.n();
+    let side = n as u32 * cell_px;
     let mut img = RgbImage::new(side, side);
-    for y in 0..SIZE {
-        for x in 0..SIZE {
+    for y in 0..n {
+        for x in 0..n {
             fill_cell(&mut img, x, y, cell_px, world.get(x, y).rgb(), 0);
         }
     }
@@ -88,6 +89,56 @@ pub fn heatmap_image(values: &[f32; CELLS], cell_px: u32) -> RgbImage {
     for y in 0..SIZE {
         for x in 0..SIZE {
             fill_cell(&mut img, x, y, cell_px, heat(values[y * SIZE + x]), 0);
+        }
+    }
+    img
+}
+
+/// An `n x n` landscape (row-major `y * n + x`) as a heatmap.
+pub fn heatmap_n(values: &[f64], n: usize, cell_px: u32) -> RgbImage {
+    let side = n as u32 * cell_px;
+    let mut img = RgbImage::new(side, side);
+    for y in 0..n {
+        for x in 0..n {
+            fill_cell(&mut img, x, y, cell_px, heat(values[y * n + x] as f32), 0);
+        }
+    }
+    img
+}
+
+/// A signed weight as a colour: red positive, blue negative, black 0 (`scale` = full).
+pub fn signed_colour(w: f64, scale: f64) -> [u8; 3] {
+    let t = (w.abs() / scale).clamp(0.0, 1.0);
+    let v = (t * 255.0) as u8;
+    if w > 0.0 {
+        [v, 0, 0]
+    } else {
+        [0, v / 2, v]
+    }
+}
+
+/// A HyperNEAT substrate's weights: an `n x n` grid of blocks, block `(x2, y2)` showing
+/// the incoming weights of output cell `(x2, y2)` from every input cell, arranged as the
+/// input sheet; `weight(i, o)` with cells row-major. One pixel per weight times `px`.
+pub fn substrate_image(
+    n: usize,
+    weight: impl Fn(usize, usize) -> f64,
+    scale: f64,
+    px: u32,
+) -> RgbImage {
+    let block = n as u32 * px + 1;
+    let side = n as u32 * block;
+    let mut img = RgbImage::from_pixel(side, side, Rgb([255, 255, 255]));
+    for o in 0..n * n {
+        let (bx, by) = ((o % n) as u32 * block, (o / n) as u32 * block);
+        for i in 0..n * n {
+            let c = signed_colour(weight(i, o), scale);
+            let (x0, y0) = (bx + (i % n) as u32 * px, by + (i / n) as u32 * px);
+            for dy in 0..px {
+                for dx in 0..px {
+                    img.put_pixel(x0 + dx, y0 + dy, Rgb(c));
+                }
+            }
         }
     }
     img

@@ -1,0 +1,363 @@
+//! Chapter 4's evolution runs: NEAT, HyperNEAT or the random baseline on `N x N`
+//! worlds, from one TOML config (`configs/rc_task/neat/*.toml`).
+//!
+//! Generation `g`, individual `i` is evaluated on the fitness seed
+//! `derive_chain(seed, [EVAL, g, i])` (a fresh seed every evaluation, as in the author's
+//! code), in parallel, collected by index: a run is a pure function of its seed.
+
+use std::path::{Path, PathBuf};
+
+use rand::{RngExt, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::rc::agents::{fitness_sized, AgentParams, DnParams};
+use crate::rc::config::{AgentFile, ConfigError, WorldConfig};
+use crate::rc::dn::{DnTable, ObjectDn};
+use crate::rc::hyperneat::{CppnSettings, Substrate, CPPN_ACTIVATIONS};
+use crate::rc::neat::genome::{Activation, Genome};
+use crate::rc::neat::population::{NeatGenerationStats, NeatSettings, Population};
+use crate::rc::neat::{DirectSheet, InputMode, LandscapeAgent, SheetNet};
+use crate::seed::derive_chain;
+
+const EVAL: u64 = 0x4E45_4154_4556_414C; // "NEATEVAL"
+const RANDOM: u64 = 0x4E45_4154_5241_4E44; // "NEATRAND"
+
+/// Which method evolves the landscape network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// Direct encoding: the `N^2 -> N^2` network is the genome.
+    Neat,
+    /// Indirect encoding: the genome is a CPPN that paints a sandwich substrate.
+    Hyperneat,
+    /// Random search: every individual is a fresh random value matrix `U(0, 1)`.
+    Random,
+}
+
+/// A chapter-4 config.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NeatConfig {
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    pub method: Method,
+    #[serde(default)]
+    pub seed: u64,
+    /// Repetitions of `rc experiment` (seeds `seed, seed + 1, ...`).
+    #[serde(default = "ten")]
+    pub repeats: usize,
+    pub max_generations: u32,
+    #[serde(default = "four")]
+    pub target_fitness: f64,
+    /// Runs per fitness evaluation: 1 = the original fitness, 10 = the modification.
+    pub fitness_runs: usize,
+    #[serde(default)]
+    pub world: WorldConfig,
+    /// Genome file with the fixed, pre-evolved Object DN.
+    pub dn: PathBuf,
+    /// Input sheet values: `iota` (thesis) or `positive_only` (HyperNEAT code).
+    pub input: InputMode,
+    /// Relaxation passes of the direct NEAT network.
+    #[serde(default = "twenty")]
+    pub passes: usize,
+    pub neat: NeatSettings,
+    #[serde(default)]
+    pub cppn: CppnSettings,
+    #[serde(skip)]
+    pub base_dir: PathBuf,
+}
+
+fn ten() -> usize {
+    10
+}
+fn four() -> f64 {
+    4.0
+}
+fn twenty() -> usize {
+    20
+}
+
+fn bad(
+    key: &'static str,
+    value: impl ToString,
+    ok: bool,
+    expected: &'static str,
+) -> Result<(), ConfigError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(ConfigError::OutOfRange {
+            key,
+            value: value.to_string(),
+            expected,
+        })
+    }
+}
+
+impl NeatConfig {
+    /// Reads, parses and validates.
+    pub fn load(path: &Path) -> Result<NeatConfig, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let mut cfg: NeatConfig = toml::from_str(&text).map_err(|e| ConfigError::Parse {
+            path: path.to_path_buf(),
+            message: e.message().to_string(),
+        })?;
+        cfg.base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Checks the values.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.world.validate()?;
+        let s = &self.neat;
+        bad(
+            "neat.pop_size",
+            s.pop_size,
+            (2..=100_000).contains(&s.pop_size),
+            "2..=100000",
+        )?;
+        bad(
+            "max_generations",
+            self.max_generations,
+            self.max_generations >= 1,
+            ">= 1",
+        )?;
+        bad(
+            "fitness_runs",
+            self.fitness_runs,
+            (1..=1000).contains(&self.fitness_runs),
+            "1..=1000",
+        )?;
+        bad("repeats", self.repeats, self.repeats >= 1, ">= 1")?;
+        bad(
+            "neat.survival_thresh",
+            s.survival_thresh,
+            s.survival_thresh > 0.0 && s.survival_thresh <= 1.0,
+            "0 < survival_thresh <= 1",
+        )?;
+        for (k, v) in [
+            ("neat.mutate_only_prob", s.mutate_only_prob),
+            ("neat.mate_only_prob", s.mate_only_prob),
+            ("neat.interspecies_mate_rate", s.interspecies_mate_rate),
+            ("neat.mutate_link_weights_prob", s.mutate_link_weights_prob),
+            ("neat.mutate_add_node_prob", s.mutate_add_node_prob),
+            ("neat.mutate_add_link_prob", s.mutate_add_link_prob),
+            ("neat.recur_prob", s.recur_prob),
+        ] {
+            bad(k, v, (0.0..=1.0).contains(&v), "a probability in 0..=1")?;
+        }
+        bad(
+            "neat.hidden_activations",
+            s.hidden_activations.len(),
+            !s.hidden_activations.is_empty(),
+            "at least one activation",
+        )?;
+        Ok(())
+    }
+
+    /// The DN table of the configured genome file.
+    pub fn dn_table(&self) -> Result<DnTable, ConfigError> {
+        let path = if self.dn.is_absolute() {
+            self.dn.clone()
+        } else {
+            self.base_dir.join(&self.dn)
+        };
+        let f = AgentFile::load(&path)?;
+        dn_table_of(&f.agent).ok_or_else(|| ConfigError::Parse {
+            path,
+            message: "dn: needs an Object DN (44 weights)".into(),
+        })
+    }
+
+    /// The CPPN settings' activations (for the config's neat section in HyperNEAT).
+    pub fn default_cppn_activations() -> Vec<Activation> {
+        CPPN_ACTIVATIONS.to_vec()
+    }
+}
+
+fn dn_table_of(a: &AgentParams) -> Option<DnTable> {
+    match &a.dn {
+        DnParams::Object { weights } => Some(DnTable::from_object(
+            &ObjectDn::new(weights)?,
+            a.settings.dn_threshold,
+        )),
+        DnParams::Pixel { .. } => None,
+    }
+}
+
+/// A fixed matrix (the random baseline).
+pub struct ValueSheet(pub Vec<f64>);
+
+impl SheetNet for ValueSheet {
+    fn sheet(&self, _input: &[f64], out: &mut [f64]) {
+        out.copy_from_slice(&self.0);
+    }
+}
+
+/// The sheet map of a genome under `cfg`'s method.
+pub fn sheet_of(cfg: &NeatConfig, g: &Genome) -> Box<dyn SheetNet> {
+    match cfg.method {
+        Method::Neat => Box::new(DirectSheet {
+            net: g.network(),
+            passes: cfg.passes,
+        }),
+        Method::Hyperneat | Method::Random => {
+            Box::new(Substrate::build(g, &cfg.cppn, cfg.world.size))
+        }
+    }
+}
+
+/// Fitness of one sheet map on the evaluation seed.
+pub fn sheet_fitness(cfg: &NeatConfig, table: &DnTable, net: &dyn SheetNet, eval_seed: u64) -> f64 {
+    let shape = cfg.world.shape();
+    let mut agent = LandscapeAgent::new(net, *table, cfg.input, cfg.world.size);
+    fitness_sized(
+        &mut agent,
+        eval_seed,
+        cfg.fitness_runs,
+        cfg.world.step_limit,
+        shape,
+    )
+}
+
+/// The state of a run between generations (what a checkpoint holds).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunState {
+    pub seed: u64,
+    pub generation: u32,
+    /// `None` for the random baseline.
+    pub population: Option<Population>,
+    pub history: Vec<NeatGenerationStats>,
+    /// The best genome so far (NEAT / HyperNEAT) and its fitness.
+    pub champion: Option<(Genome, f64)>,
+    /// The best random matrix so far (random baseline).
+    pub champion_values: Option<(Vec<f64>, f64)>,
+    pub solved: bool,
+}
+
+impl RunState {
+    /// Generation 0 of a run with `seed`.
+    pub fn new(cfg: &NeatConfig, seed: u64) -> RunState {
+        let n2 = cfg.world.size * cfg.world.size;
+        let population = match cfg.method {
+            Method::Neat => Some(Population::new(
+                cfg.neat.clone(),
+                seed,
+                n2,
+                n2,
+                false,
+                Activation::SteepSigmoid,
+            )),
+            Method::Hyperneat => Some(Population::new(
+                cfg.neat.clone(),
+                seed,
+                cfg.cppn.inputs(),
+                1,
+                true,
+                Activation::SignedSigmoid,
+            )),
+            Method::Random => None,
+        };
+        RunState {
+            seed,
+            generation: 0,
+            population,
+            history: Vec::new(),
+            champion: None,
+            champion_values: None,
+            solved: false,
+        }
+    }
+
+    /// Whether the run is over.
+    pub fn done(&self, cfg: &NeatConfig) -> bool {
+        self.solved || self.generation >= cfg.max_generations
+    }
+
+    /// Evaluates and breeds one generation.
+    pub fn step(&mut self, cfg: &NeatConfig, table: &DnTable) -> NeatGenerationStats {
+        let g = self.generation;
+        let seed = self.seed;
+        let stats = match &mut self.population {
+            Some(pop) => {
+                let fit: Vec<f64> = pop
+                    .genomes
+                    .par_iter()
+                    .enumerate()
+                    .map(|(i, genome)| {
+                        let net = sheet_of(cfg, genome);
+                        sheet_fitness(
+                            cfg,
+                            table,
+                            net.as_ref(),
+                            derive_chain(seed, &[EVAL, g as u64, i as u64]),
+                        )
+                    })
+                    .collect();
+                let best = (0..fit.len())
+                    .max_by(|&a, &b| fit[a].total_cmp(&fit[b]).then(b.cmp(&a)))
+                    .unwrap_or(0);
+                if self.champion.as_ref().is_none_or(|c| fit[best] > c.1) {
+                    self.champion = Some((pop.genomes[best].clone(), fit[best]));
+                }
+                pop.epoch(&fit)
+            }
+            None => {
+                let n2 = cfg.world.size * cfg.world.size;
+                let results: Vec<(Vec<f64>, f64)> = (0..cfg.neat.pop_size)
+                    .into_par_iter()
+                    .map(|i| {
+                        let mut rng = Xoshiro256PlusPlus::seed_from_u64(derive_chain(
+                            seed,
+                            &[RANDOM, g as u64, i as u64],
+                        ));
+                        let v: Vec<f64> = (0..n2).map(|_| rng.random_range(0.0..1.0)).collect();
+                        let sheet = ValueSheet(v);
+                        let f = sheet_fitness(
+                            cfg,
+                            table,
+                            &sheet,
+                            derive_chain(seed, &[EVAL, g as u64, i as u64]),
+                        );
+                        (sheet.0, f)
+                    })
+                    .collect();
+                let fit: Vec<f64> = results.iter().map(|r| r.1).collect();
+                let best = (0..fit.len())
+                    .max_by(|&a, &b| fit[a].total_cmp(&fit[b]).then(b.cmp(&a)))
+                    .unwrap_or(0);
+                if self
+                    .champion_values
+                    .as_ref()
+                    .is_none_or(|c| fit[best] > c.1)
+                {
+                    self.champion_values = Some(results[best].clone());
+                }
+                NeatGenerationStats {
+                    generation: g,
+                    best: fit[best],
+                    mean: fit.iter().sum::<f64>() / fit.len() as f64,
+                    species: 0,
+                    species_created: 0,
+                    compat_thresh: 0.0,
+                    best_added_nodes: 0,
+                    best_added_links: 0,
+                    best_species_age: 0,
+                }
+            }
+        };
+        self.history.push(stats);
+        self.generation += 1;
+        if stats.best >= cfg.target_fitness {
+            self.solved = true;
+        }
+        stats
+    }
+}

@@ -1,0 +1,298 @@
+//! NEAT and HyperNEAT (thesis chapter 4) on hand-made genomes, the CPPN against
+//! hand-computed values, HyperNEAT solving 4 x 4, determinism across thread counts.
+
+use std::path::Path;
+
+use deepga::rc::hyperneat::{
+    coordinate, cppn_input, normalise_node, raw_weight, CppnSettings, DeltaSign, Substrate,
+    WeakLinks,
+};
+use deepga::rc::neat::genome::{
+    Activation, DistanceCoefficients, Genome, Innovations, LinkGene, NodeGene, NodeKind,
+};
+use deepga::rc::neat::run::{NeatConfig, RunState};
+use deepga::rc::neat::SheetNet;
+
+fn node(id: u32, kind: NodeKind, activation: Activation) -> NodeGene {
+    NodeGene {
+        id,
+        kind,
+        activation,
+    }
+}
+
+fn link(innovation: u64, from: u32, to: u32, weight: f64) -> LinkGene {
+    LinkGene {
+        innovation,
+        from,
+        to,
+        weight,
+        enabled: true,
+        born: 0,
+    }
+}
+
+/// Inputs 0, 1, output 2, hidden 3.. as needed; links with the given innovations.
+fn genome(links: &[(u64, u32, u32, f64)]) -> Genome {
+    let mut nodes = vec![
+        node(0, NodeKind::Input, Activation::Identity),
+        node(1, NodeKind::Input, Activation::Identity),
+        node(2, NodeKind::Output, Activation::Sigmoid),
+    ];
+    for &(_, f, t, _) in links {
+        for id in [f, t] {
+            if id > 2 && !nodes.iter().any(|n| n.id == id) {
+                nodes.push(node(id, NodeKind::Hidden, Activation::Sigmoid));
+            }
+        }
+    }
+    nodes.sort_by_key(|n| n.id);
+    Genome {
+        nodes,
+        links: links.iter().map(|&(i, f, t, w)| link(i, f, t, w)).collect(),
+    }
+}
+
+fn pair() -> (Genome, Genome) {
+    let a = genome(&[
+        (0, 0, 2, 0.5),
+        (1, 1, 2, 1.0),
+        (2, 0, 3, 1.0),
+        (4, 3, 2, 0.2),
+        (5, 1, 3, 0.1),
+    ]);
+    let b = genome(&[
+        (0, 0, 2, -0.5),
+        (1, 1, 2, 1.5),
+        (3, 1, 4, 1.0),
+        (6, 4, 2, 1.0),
+        (7, 0, 4, 1.0),
+        (8, 4, 4, 1.0),
+    ]);
+    (a, b)
+}
+
+#[test]
+fn alignment_counts_matching_disjoint_and_excess_genes() {
+    let (a, b) = pair();
+    let al = Genome::align(&a, &b);
+    assert_eq!(al.matching, 2);
+    // a's 2, 4, 5 and b's 3 lie inside the other's range; b's 6, 7, 8 beyond a's last (5).
+    assert_eq!(al.disjoint, 4);
+    assert_eq!(al.excess, 3);
+    assert!((al.weight_diff - 1.5).abs() < 1e-12);
+    assert_eq!(Genome::align(&b, &a), al);
+}
+
+#[test]
+fn compatibility_distance_by_hand() {
+    let (a, b) = pair();
+    let mut c = DistanceCoefficients {
+        excess: 1.0,
+        disjoint: 2.0,
+        weight: 0.4,
+        normalise: false,
+    };
+    // 1 * 3 + 2 * 4 + 0.4 * (1.5 / 2)
+    assert!((Genome::distance(&a, &b, &c) - 11.3).abs() < 1e-12);
+    c.normalise = true;
+    assert!((Genome::distance(&a, &b, &c) - (3.0 / 6.0 + 8.0 / 6.0 + 0.3)).abs() < 1e-12);
+    assert_eq!(Genome::distance(&a, &a, &c), 0.0);
+}
+
+#[test]
+fn add_node_splits_a_link_and_disables_it() {
+    let mut g = genome(&[(0, 0, 2, 0.5), (1, 1, 2, 0.7)]);
+    let mut inn = Innovations::new(2, 3);
+    let id = g.split_link(1, &mut inn, 4, Activation::Sine);
+    assert_eq!(id, 3);
+    assert!(!g.links[1].enabled, "old link disabled");
+    let (i, o) = (g.links[2], g.links[3]);
+    assert_eq!(
+        (i.innovation, i.from, i.to, i.weight, i.born),
+        (2, 1, 3, 1.0, 4)
+    );
+    assert_eq!((o.innovation, o.from, o.to, o.weight), (3, 3, 2, 0.7));
+    assert_eq!(g.hidden_count(), 1);
+    assert_eq!(
+        g.nodes.iter().find(|n| n.id == 3).unwrap().activation,
+        Activation::Sine
+    );
+    assert_eq!(g.enabled_count(), 3);
+}
+
+#[test]
+fn identical_mutations_in_one_generation_share_innovation_numbers() {
+    let base = genome(&[(0, 0, 2, 0.5), (1, 1, 2, 0.7)]);
+    let mut inn = Innovations::new(2, 3);
+    let (mut a, mut b) = (base.clone(), base.clone());
+    a.split_link(1, &mut inn, 1, Activation::Sigmoid);
+    b.split_link(1, &mut inn, 1, Activation::Sigmoid);
+    assert_eq!(a, b, "same split, same node id and innovations");
+    assert_eq!(inn.link(0, 3), inn.link(0, 3));
+    let l = inn.link(0, 3);
+    // A new generation: the same split gets new numbers.
+    inn.new_generation();
+    let mut c = base.clone();
+    c.split_link(1, &mut inn, 2, Activation::Sigmoid);
+    assert_eq!(c.links[2].innovation, l + 1);
+    assert_eq!(c.nodes.last().unwrap().id, 4);
+    assert_ne!(inn.link(0, 3), l);
+}
+
+#[test]
+fn crossover_takes_disjoint_and_excess_genes_from_the_fitter_parent() {
+    use rand::SeedableRng;
+    let (a, b) = pair();
+    for seed in 0..20 {
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(seed);
+        let child = Genome::crossover(&a, &b, false, &mut rng);
+        let innovs: Vec<u64> = child.links.iter().map(|l| l.innovation).collect();
+        assert_eq!(innovs, vec![0, 1, 2, 4, 5]);
+        // Matching genes come from one parent or the other.
+        assert!([0.5, -0.5].contains(&child.links[0].weight));
+        assert!([1.0, 1.5].contains(&child.links[1].weight));
+        assert!(child.nodes.iter().any(|n| n.id == 3) && !child.nodes.iter().any(|n| n.id == 4));
+        let avg = Genome::crossover(&a, &b, true, &mut rng);
+        assert_eq!(avg.links[0].weight, 0.0);
+        assert_eq!(avg.links[1].weight, 1.25);
+    }
+}
+
+#[test]
+fn the_network_computes_by_hand_and_relaxation_agrees() {
+    // out = sigmoid(0.5 x0 + 0.2 * sigmoid(1.0 x0 + 0.1 x1)); x1 -> out 1.0.
+    let g = genome(&[
+        (0, 0, 2, 0.5),
+        (1, 1, 2, 1.0),
+        (2, 0, 3, 1.0),
+        (4, 3, 2, 0.2),
+        (5, 1, 3, 0.1),
+    ]);
+    let net = g.network();
+    assert!(net.is_acyclic());
+    let s = |x: f64| 1.0 / (1.0 + (-x).exp());
+    let (x0, x1) = (0.8, -0.3);
+    let want = s(0.5 * x0 + x1 + 0.2 * s(x0 + 0.1 * x1));
+    let mut out = [0.0];
+    net.activate(&[x0, x1], 20, &mut Vec::new(), &mut out);
+    assert!((out[0] - want).abs() < 1e-12);
+    let mut relaxed = [0.0];
+    net.relax(&[x0, x1], 20, &mut relaxed);
+    assert_eq!(out, relaxed);
+    // One pass is not enough for a depth-2 network.
+    net.relax(&[x0, x1], 1, &mut relaxed);
+    assert!((relaxed[0] - s(0.5 * x0 + x1 + 0.2 * 0.0)).abs() < 1e-12);
+}
+
+#[test]
+fn cppn_weights_match_hand_computed_values() {
+    // CPPN: bias(0), x1, y1, x2, y2 -> output 5 (signed sigmoid); weights 1, 0, 0, 2, 0.
+    let mut nodes = vec![node(0, NodeKind::Bias, Activation::Identity)];
+    for i in 1..5 {
+        nodes.push(node(i, NodeKind::Input, Activation::Identity));
+    }
+    nodes.push(node(5, NodeKind::Output, Activation::SignedSigmoid));
+    let links = vec![link(0, 0, 5, 1.0), link(3, 3, 5, 2.0)];
+    let cppn = Genome { nodes, links };
+    let s = CppnSettings {
+        deltas: false,
+        delta_sign: DeltaSign::Code,
+        weak_links: WeakLinks::Keep,
+    };
+    let sub = Substrate::build(&cppn, &s, 2);
+    let ss = |x: f64| 2.0 / (1.0 + (-x).exp()) - 1.0;
+    // Output cell 0 is x2 = -1, cell 1 is x2 = +1 (row y = 0).
+    assert!((sub.weight(3, 0) - 3.0 * ss(0.3 - 2.0)).abs() < 1e-12);
+    assert!((sub.weight(2, 1) - 3.0 * ss(0.3 + 2.0)).abs() < 1e-12);
+    // The thresholded rule.
+    assert_eq!(raw_weight(0.2, WeakLinks::Drop), 0.0);
+    assert_eq!(raw_weight(-0.1, WeakLinks::Drop), 0.0);
+    assert!((raw_weight(0.6, WeakLinks::Drop) - 1.5).abs() < 1e-12);
+    assert!((raw_weight(-1.0, WeakLinks::Drop) + 3.0).abs() < 1e-12);
+    // Per-node normalisation: [3, 4] -> norm 3; [0.01, 1] -> the small one dropped.
+    let mut w = [3.0, 4.0];
+    normalise_node(&mut w);
+    assert!((w[0] - 1.8).abs() < 1e-12 && (w[1] - 2.4).abs() < 1e-12);
+    let mut w = [0.01, 1.0];
+    normalise_node(&mut w);
+    assert_eq!(w, [0.0, 3.0]);
+    // Inputs and coordinates.
+    assert_eq!(coordinate(0, 4), -1.0);
+    assert_eq!(coordinate(3, 4), 1.0);
+    let d = CppnSettings { deltas: true, ..s };
+    assert_eq!(
+        cppn_input(&d, 0.5, 0.0, -1.0, 1.0),
+        vec![0.3, 0.5, 0.0, -1.0, 1.0, -1.5, 1.0]
+    );
+    let t = CppnSettings {
+        delta_sign: DeltaSign::Thesis,
+        ..d
+    };
+    assert_eq!(cppn_input(&t, 0.5, 0.0, -1.0, 1.0)[5..], [1.5, -1.0]);
+    // The substrate: output = signed sigmoid of the weighted sum.
+    let mut out = [0.0; 4];
+    sub.sheet(&[1.0, 0.0, 0.0, 0.0], &mut out);
+    assert!((out[1] - ss(sub.weight(0, 1))).abs() < 1e-12);
+}
+
+fn config(name: &str) -> NeatConfig {
+    NeatConfig::load(Path::new(&format!("configs/rc_task/neat/{name}.toml"))).unwrap()
+}
+
+fn run(cfg: &NeatConfig, seed: u64, gens: u32) -> RunState {
+    let table = cfg.dn_table().unwrap();
+    let mut st = RunState::new(cfg, seed);
+    while !st.done(cfg) && st.generation < gens {
+        st.step(cfg, &table);
+    }
+    st
+}
+
+#[test]
+fn runs_are_identical_on_one_and_two_threads() {
+    for name in ["exp1_neat04", "exp1_hyperneat"] {
+        let mut cfg = config(name);
+        cfg.neat.pop_size = 60;
+        cfg.target_fitness = 4.1; // never stops early
+        let one = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let two = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        let a = one.install(|| run(&cfg, 7, 4));
+        let b = two.install(|| run(&cfg, 7, 4));
+        assert_eq!(a, b, "{name}");
+        assert_ne!(a, run(&cfg, 8, 4), "{name}: another seed differs");
+    }
+}
+
+#[test]
+fn hyperneat_solves_four_by_four_within_thirty_generations() {
+    let mut cfg = config("exp1_hyperneat");
+    cfg.neat.pop_size = 200;
+    cfg.max_generations = 30;
+    for seed in [1, 2] {
+        let st = run(&cfg, seed, 30);
+        assert!(
+            st.solved,
+            "seed {seed}: best {:?}",
+            st.history.last().map(|h| h.best)
+        );
+    }
+}
+
+#[test]
+fn out_of_range_world_size_is_one_clear_line() {
+    let text = std::fs::read_to_string("configs/rc_task/neat/exp1_neat04.toml").unwrap();
+    let dir = std::env::temp_dir().join(format!("rc_neat_size_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join("bad.toml");
+    std::fs::write(&p, text.replace("size = 4", "size = 3")).unwrap();
+    let e = NeatConfig::load(&p).unwrap_err().to_string();
+    assert!(e.contains("world.size = 3") && e.contains("4..=20"), "{e}");
+    assert_eq!(e.lines().count(), 1);
+}
