@@ -454,6 +454,9 @@ fn read_robustness(dir: &Path) -> Result<Vec<Vec<f64>>> {
     Ok(by_w)
 }
 
+/// An experiment folder: its name, Table 4.3's columns, robustness per width.
+type Set = (String, Vec<Vec<f64>>, Vec<Vec<f64>>);
+
 /// `rc compare DIR...`: Table 4.3's means per experiment folder and Welch's t-test p for
 /// every pair of folders and column; Table 4.4's p of the robustness per width.
 pub fn cmd_compare(dirs: &[PathBuf], out: Option<PathBuf>) -> Result<()> {
@@ -467,7 +470,7 @@ pub fn cmd_compare(dirs: &[PathBuf], out: Option<PathBuf>) -> Result<()> {
         "generations",
         "species created",
     ];
-    let sets: Vec<(String, Vec<Vec<f64>>, Vec<Vec<f64>>)> = dirs
+    let sets: Vec<Set> = dirs
         .iter()
         .map(|d| {
             let name = d

@@ -538,7 +538,6 @@ pub struct Network {
     incoming: Vec<Vec<(usize, f64)>>,
     /// Topological order of non-input nodes, if acyclic, and the depth.
     order: Option<(Vec<usize>, usize)>,
-    bias_index: Option<usize>,
 }
 
 impl Network {
@@ -595,7 +594,6 @@ impl Network {
             act: g.nodes.iter().map(|n| n.activation).collect(),
             incoming,
             order,
-            bias_index: (0..n).find(|&i| g.nodes[i].kind == NodeKind::Bias),
         }
     }
 
@@ -616,7 +614,6 @@ impl Network {
         values.clear();
         values.resize(n, 0.0);
         values[..self.inputs].copy_from_slice(&input[..self.inputs]);
-        let _ = self.bias_index;
         match &self.order {
             Some((order, depth)) if *depth <= passes => {
                 for &i in order {
@@ -624,35 +621,30 @@ impl Network {
                     values[i] = self.act[i].apply(s);
                 }
             }
-            _ => {
-                let mut next = values.clone();
-                for _ in 0..passes {
-                    for i in self.inputs..n {
-                        let s: f64 = self.incoming[i].iter().map(|&(f, w)| w * values[f]).sum();
-                        next[i] = self.act[i].apply(s);
-                    }
-                    values[self.inputs..].copy_from_slice(&next[self.inputs..]);
-                }
-            }
+            _ => self.relax_values(values, passes),
         }
         for (o, &i) in out.iter_mut().zip(&self.outputs) {
             *o = values[i];
         }
     }
 
-    /// The relaxation without the feed-forward shortcut (for tests).
-    pub fn relax(&self, input: &[f64], passes: usize, out: &mut [f64]) {
-        let n = self.act.len();
-        let mut values = vec![0.0; n];
-        values[..self.inputs].copy_from_slice(&input[..self.inputs]);
-        let mut next = values.clone();
+    /// `passes` synchronous updates of every non-input node, from `values`.
+    fn relax_values(&self, values: &mut [f64], passes: usize) {
+        let mut next = values.to_vec();
         for _ in 0..passes {
-            for i in self.inputs..n {
+            for (i, slot) in next.iter_mut().enumerate().skip(self.inputs) {
                 let s: f64 = self.incoming[i].iter().map(|&(f, w)| w * values[f]).sum();
-                next[i] = self.act[i].apply(s);
+                *slot = self.act[i].apply(s);
             }
             values[self.inputs..].copy_from_slice(&next[self.inputs..]);
         }
+    }
+
+    /// The relaxation without the feed-forward shortcut (for tests).
+    pub fn relax(&self, input: &[f64], passes: usize, out: &mut [f64]) {
+        let mut values = vec![0.0; self.act.len()];
+        values[..self.inputs].copy_from_slice(&input[..self.inputs]);
+        self.relax_values(&mut values, passes);
         for (o, &i) in out.iter_mut().zip(&self.outputs) {
             *o = values[i];
         }
