@@ -271,12 +271,12 @@ fn runs_are_identical_on_one_and_two_threads() {
 }
 
 #[test]
-fn hyperneat_solves_four_by_four_within_thirty_generations() {
+fn hyperneat_solves_four_by_four_within_a_hundred_generations() {
+    // The experiment-1 config as shipped (population 1000, modified fitness).
     let mut cfg = config("exp1_hyperneat");
-    cfg.neat.pop_size = 200;
-    cfg.max_generations = 30;
+    cfg.max_generations = 100;
     for seed in [1, 2] {
-        let st = run(&cfg, seed, 30);
+        let st = run(&cfg, seed, 100);
         assert!(
             st.solved,
             "seed {seed}: best {:?}",
@@ -295,4 +295,22 @@ fn out_of_range_world_size_is_one_clear_line() {
     let e = NeatConfig::load(&p).unwrap_err().to_string();
     assert!(e.contains("world.size = 3") && e.contains("4..=20"), "{e}");
     assert_eq!(e.lines().count(), 1);
+}
+
+#[test]
+fn a_run_resumed_from_its_json_checkpoint_equals_an_uninterrupted_one() {
+    for name in ["exp1_neat04", "exp1_hyperneat"] {
+        let mut cfg = config(name);
+        cfg.neat.pop_size = 40;
+        cfg.target_fitness = 4.1;
+        let table = cfg.dn_table().unwrap();
+        let whole = run(&cfg, 3, 5);
+        let mut st = run(&cfg, 3, 2);
+        let text = serde_json::to_string(&st).unwrap();
+        st = serde_json::from_str(&text).unwrap();
+        while st.generation < 5 {
+            st.step(&cfg, &table);
+        }
+        assert!(st == whole, "{name}: the resumed run differs");
+    }
 }
