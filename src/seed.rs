@@ -29,6 +29,14 @@ pub mod tags {
     pub const VALIDATION: u64 = 5;
     /// Evaluation episode `e` of a finished elite: `[EVALUATION, e]` under the eval seed.
     pub const EVALUATION: u64 = 7;
+    /// The network's recurrent-dropout stream of an episode: `derive(episode_seed,
+    /// [DROPOUT])` (the `evolvable` layer's draws, so an episode replays alike).
+    pub const DROPOUT: u64 = 8;
+}
+
+/// The seed of an episode's recurrent-dropout stream.
+pub fn dropout_seed(episode_seed: u64) -> u64 {
+    derive(episode_seed, &[tags::DROPOUT])
 }
 
 /// SplitMix64's output for state `z` (one step of the generator seeded with `z`): a

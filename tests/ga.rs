@@ -217,7 +217,11 @@ fn a_run_killed_before_its_first_checkpoint_resumes_from_generation_0() {
 fn chapter7_configs_hold_the_spec_values() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/chapter7");
     for g in deepga::atari::games::CHAPTER7_GAMES {
-        for (v, rec) in [("standard", false), ("recurrent", true)] {
+        use deepga::nn::Recurrent;
+        for (v, rec) in [
+            ("standard", Recurrent::None),
+            ("recurrent", Recurrent::Released),
+        ] {
             let c = Config::load(&dir.join(format!("{g}-{v}.toml")), &[]).unwrap();
             assert_eq!(
                 (c.ga.population, c.ga.truncation, c.ga.sigma),

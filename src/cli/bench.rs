@@ -7,7 +7,7 @@ use deepga::environment::Environment;
 use deepga::eval::{Batch, Evaluator, Job, LocalEvaluator, Phase};
 use deepga::genome::LoadParams;
 use deepga::genome::{mutate, Genome, Recipe};
-use deepga::nn::{Arch, IoShape, NetConfig, Network, RecurrentImpl};
+use deepga::nn::{Arch, IoShape, NetConfig, Network, Recurrent, RecurrentImpl};
 use std::time::Instant;
 
 /// How a target reads in the report.
@@ -171,12 +171,43 @@ fn validation(
 
 /// What the component measurements give the end-to-end section.
 struct Parts {
-    /// large, large-rec, small, small-rec.
+    /// large, large-rec, small, small-rec, large-rec-released.
     cfgs: Vec<NetConfig>,
     step: f64,
-    /// Forward passes of `cfgs`, then of large-rec with the libtorch recurrence.
+    /// Forward passes of `cfgs`, then of large-rec and large-rec-released with the
+    /// libtorch recurrence.
     fwd: Vec<f64>,
     mutation: f64,
+}
+
+/// The author's `released` layer alone on 32 maps of 21 x 21 (20 convolutions): the
+/// Rust kernel against libtorch's 20 `conv2d` calls, microseconds each.
+fn released_layer_us(n: usize) -> Result<(f64, f64)> {
+    let (c, side, k) = (32usize, 21usize, deepga::nn::AUTHOR_REC_ITERS);
+    let o: Vec<f32> = (0..c * side * side)
+        .map(|i| ((i * 7919) % 1000) as f32 / 1000.0)
+        .collect();
+    // Weights as `init` draws them: N(0, 1) * 0.1 / sqrt(9 C).
+    let mut w = vec![0f32; c * c * 9];
+    mutate(12, 0.1 / ((9 * c) as f32).sqrt(), &mut w);
+    let mut full = deepga::nn::recurrence::FullRecurrence::new(c, side, side);
+    let mut out = vec![0f32; o.len()];
+    let rule = deepga::nn::recurrence::FullRule::Residual;
+    let fused = time(n, || {
+        full.run(rule, &o, &w, &[], None, k, &mut out);
+        Ok(())
+    })?;
+    let _guard = tch::no_grad_guard();
+    let x = tch::Tensor::from_slice(&o).view([1, c as i64, side as i64, side as i64]);
+    let wt = tch::Tensor::from_slice(&w).view([c as i64, c as i64, 3, 3]);
+    let lib = time(n, || {
+        let mut r = x.shallow_clone();
+        for _ in 0..k {
+            r = &r + r.f_conv2d::<&tch::Tensor>(&wt, None, [1, 1], [1, 1], [1, 1], 1)?;
+        }
+        Ok(())
+    })?;
+    Ok((fused, lib))
 }
 
 /// The preprocessed agent step, forward passes, the recurrence, the fc layer and one
@@ -198,12 +229,25 @@ fn components(opts: &BenchOptions, rows: &mut Vec<Row>) -> Result<Parts> {
             cfgs.push(NetConfig::new(arch, rec));
         }
     }
-    let mut lt = NetConfig::new(Arch::Large, true);
-    lt.recurrent_impl = RecurrentImpl::Libtorch;
+    cfgs.push(NetConfig::new(Arch::Large, Recurrent::Released));
+    let mut others: Vec<NetConfig> = Vec::new();
+    for v in [Recurrent::Thesis, Recurrent::Released] {
+        let mut lt = NetConfig::new(Arch::Large, v);
+        lt.recurrent_impl = RecurrentImpl::Libtorch;
+        others.push(lt);
+    }
+    for v in [
+        Recurrent::Iotas,
+        Recurrent::IotasLinear,
+        Recurrent::Evolvable,
+    ] {
+        others.push(NetConfig::new(Arch::Large, v));
+    }
+    others.push(NetConfig::new(Arch::Small, Recurrent::Released));
     let mut fwd = Vec::new();
-    for c in cfgs.iter().chain(std::iter::once(&lt)) {
+    for c in cfgs.iter().chain(&others) {
         let us = forward_us(c, actions, opts.forwards)?;
-        let name = if c.recurrent_impl == RecurrentImpl::Libtorch && c.recurrent {
+        let name = if c.recurrent_impl == RecurrentImpl::Libtorch && c.recurrent.is_some() {
             format!("{} forward, batch 1 (libtorch recurrence)", c.tag())
         } else {
             format!("{} forward, batch 1", c.tag())
@@ -243,6 +287,17 @@ fn components(opts: &BenchOptions, rows: &mut Vec<Row>) -> Result<Parts> {
         component: "recurrent layer alone (fused, 32 x 21 x 21, K = 21)".into(),
         micros: rec_us,
         note: String::new(),
+    });
+    let (rel_us, rel_lib_us) = released_layer_us(opts.forwards)?;
+    rows.push(Row {
+        component: "released layer alone (Rust kernel, 20 convs)".into(),
+        micros: rel_us,
+        note: format!("{:?}", deepga::nn::ConvKernel::best(32)),
+    });
+    rows.push(Row {
+        component: "released layer alone (20 libtorch conv2d)".into(),
+        micros: rel_lib_us,
+        note: format!("{:.2}x the kernel's time", rel_lib_us / rel_us),
     });
     // The large net's fully connected layer (7744 -> 512) per input, alone and in a
     // batch of lockstep width: what lockstep evaluation saves.
@@ -375,7 +430,17 @@ fn end_to_end_section(opts: &BenchOptions, parts: &Parts, rows: &mut Vec<Row>) -
     );
     println!(
         "recurrent layer, fused vs libtorch (large forward): {:.2}x faster",
-        fwd[4] / fwd[1]
+        fwd[5] / fwd[1]
+    );
+    println!(
+        "released overhead, large: end-to-end ratio {:.2} (target >= 0.45: {})",
+        e2e[4] / e2e[0],
+        verdict(e2e[4] / e2e[0] >= 0.45)
+    );
+    println!(
+        "released layer, Rust kernel vs libtorch's 20 conv2d (large forward): {:.2}x faster (target > 1: {})",
+        fwd[6] / fwd[4],
+        verdict(fwd[6] > fwd[4])
     );
     let share = mut_us * 1e-6 / per_individual[0];
     println!(

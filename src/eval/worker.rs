@@ -6,6 +6,7 @@ use crate::environment::{EnvError, Environment};
 use crate::genome::build;
 use crate::genome::elite::EliteFile;
 use crate::nn::{IoShape, NetConfig, Network};
+use crate::seed::dropout_seed;
 use indicatif::ProgressBar;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
@@ -194,6 +195,7 @@ impl Worker {
         };
         env.set_frame_cap(frame_cap);
         env.reset(seed, obs)?;
+        self.net.start_episode(p, dropout_seed(seed));
         Ok(())
     }
 
@@ -213,6 +215,7 @@ impl Worker {
     ) -> Result<Episode, EvalError> {
         self.env.set_frame_cap(frame_cap);
         self.env.reset(seed, self.net.input_mut(0))?;
+        self.net.start_episode(0, dropout_seed(seed));
         observe(self.env.as_ref(), 0.0)?;
         let mut ret = 0.0;
         let mut steps = 0;

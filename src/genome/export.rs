@@ -1,9 +1,10 @@
 //! `deepga export`: an elite's weights as safetensors (PyTorch layout and names:
 //! `conv1.weight` is `[out, in, kh, kw]`, `fc.weight` is `[out, in]`, the recurrent
-//! kernel `recurrent.weight` is `[32, 1, 3, 3]` for `groups = 32`), plus a JSON file
-//! describing the architecture so the forward pass can be rebuilt in Python.
+//! kernel `recurrent.weight` is `[32, 1, 3, 3]` for `groups = 32` in the `thesis` layer
+//! and `[32, 32, 3, 3]` in the author's variants), plus a JSON file describing the
+//! architecture and the forward pass (`docs/networks.md`) so it can be rebuilt in Python.
 use crate::genome::elite::EliteFile;
-use crate::nn::{layout, recurrent_iters, Layout};
+use crate::nn::{layout, recurrent_iters, Layout, Recurrent};
 use crate::output::{write_new, FileError};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -26,8 +27,11 @@ pub enum ExportError {
 struct Described<'a> {
     format: &'static str,
     arch: String,
-    recurrent: bool,
+    /// The variant name (`none`, `thesis`, `released`, ...).
+    recurrent: &'static str,
     recurrent_iters: Option<usize>,
+    /// `evolvable`: the recurrent dropout probability.
+    recurrent_dropout: Option<f32>,
     input: [usize; 3],
     actions: usize,
     padding: &'static str,
@@ -82,19 +86,23 @@ pub fn export(
         "TF SAME padding: pad (total // 2) before and the rest after, per spatial dim".into(),
         "h = relu(conv2d(pad(x), conv1, stride 4))".into(),
     ];
-    if elite.net.recurrent {
-        forward.push(format!("o = h; p = o; repeat {k} times: p = relu(o + conv2d(p, recurrent.weight, padding 1, groups = channels)); h = p"));
-    }
+    forward.extend(recurrent_forward(
+        elite.net.recurrent,
+        k,
+        elite.net.recurrent_dropout,
+    ));
     forward.push("h = relu(conv2d(pad(h), conv2, stride 2))".into());
     if elite.net.arch == crate::nn::Arch::Large {
         forward.push("h = relu(conv2d(pad(h), conv3, stride 1))".into());
     }
     forward.push("h = relu(linear(flatten(h), fc)); y = linear(h, out); action = argmax(y) (lowest index on ties)".into());
     let desc = Described {
-        format: "deepga-export-v1",
+        format: "deepga-export-v2",
         arch: elite.net.tag(),
-        recurrent: elite.net.recurrent,
-        recurrent_iters: elite.net.recurrent.then_some(k),
+        recurrent: elite.net.recurrent.name(),
+        recurrent_iters: elite.net.recurrent.is_some().then_some(k),
+        recurrent_dropout: (elite.net.recurrent == Recurrent::Evolvable)
+            .then_some(elite.net.recurrent_dropout),
         input: [elite.io.channels, elite.io.height, elite.io.width],
         actions: elite.io.actions,
         padding: "tf-same",
@@ -114,6 +122,34 @@ pub fn export(
             .as_bytes(),
     )?;
     Ok((st, js))
+}
+
+/// The recurrent layer's lines of the documented forward pass (`docs/networks.md`):
+/// `o` is conv1's output after its ReLU, `conv(r)` is
+/// `conv2d(r, recurrent.weight, stride 1, padding 1)` with no bias.
+pub fn recurrent_forward(v: Recurrent, k: usize, dropout: f32) -> Vec<String> {
+    let conv = "conv(r) = conv2d(r, recurrent.weight, stride 1, padding 1), no bias";
+    match v {
+        Recurrent::None => vec![],
+        Recurrent::Thesis => vec![format!("o = h; p = o; repeat {k} times: p = relu(o + conv2d(p, recurrent.weight, padding 1, groups = channels)); h = p")],
+        Recurrent::Released => vec![
+            conv.into(),
+            format!("o = h; r = o; repeat {k} times: r = r + conv(r); h = relu(r)"),
+        ],
+        Recurrent::Iotas => vec![
+            conv.into(),
+            format!("o = h; t = o * recurrent.multiplier.view(1, C, 1, 1); r = o; repeat {k} times: r = relu(conv(r) + t); h = relu(r)"),
+        ],
+        Recurrent::IotasLinear => vec![
+            conv.into(),
+            format!("o = h; t = o * recurrent.multiplier.view(1, C, 1, 1); r = o; repeat {k} times: r = conv(r) + t; h = relu(r)"),
+        ],
+        Recurrent::Evolvable => vec![
+            conv.into(),
+            format!("n[c] = min(round_half_even(abs(recurrent.gate[0, c] * {k})), {k}) per feature c; each forward pass, n[c] = 0 with probability {dropout} (recurrent dropout, drawn per episode lane)"),
+            format!("o = h; r = o; for i in 0..{k}: if no n[c] > i: stop; a[c] = 1 if n[c] > i else 0; r = r + a.view(1, C, 1, 1) * conv(r); h = relu(r)"),
+        ],
+    }
 }
 
 /// Reads exported weights back into a flat parameter vector in layout order.

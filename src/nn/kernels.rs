@@ -3,6 +3,8 @@
 //! once the caller has checked at run time that the CPU has it (see the `# Safety`
 //! section of each). Each kernel computes exactly the same operations as its portable
 //! twin in `dense` or `recurrence` (tested there), so the dispatch never changes a bit.
+//! The full 3 x 3 convolution kernels keep the portable path's order of fused
+//! multiply-adds per output, so AVX-512, AVX2 and plain Rust agree bit for bit.
 #[cfg(target_arch = "x86_64")]
 pub use avx2::gemm_nt;
 
@@ -26,6 +28,179 @@ pub unsafe fn recurrence_avx2(
     out: &mut [f32],
 ) {
     super::recurrence::recurrence_body(o, kernel, planes, channels, h, w, iters, scratch, out);
+}
+
+/// The full 3 x 3 convolution of [`super::recurrence::conv3x3`] with AVX-512F: tiles of
+/// `P` pixels of a row by `NB` blocks of 16 output channels, one accumulator each; for
+/// each `(ky, kx, in)` in order, the weights' blocks are loaded once and each pixel's
+/// input broadcast, and one fused multiply-add per accumulator continues the sum. Every
+/// output is therefore the portable path's chain of `mul_add`s, bit for bit.
+///
+/// # Safety
+/// The CPU must support AVX-512F, `c % 16 == 0`, and the slices must hold at least
+/// `(h + 2) * (w + 2) * c` (`xp`), `9 * c * c` (`wp`) and `h * w * c` (`out`) floats.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+pub unsafe fn conv3x3_avx512(
+    xp: &[f32],
+    wp: &[f32],
+    c: usize,
+    h: usize,
+    w: usize,
+    out: &mut [f32],
+) {
+    let g = conv::Geom {
+        xp: xp.as_ptr(),
+        wp: wp.as_ptr(),
+        out: out.as_mut_ptr(),
+        c,
+        w,
+    };
+    let mut cb = 0;
+    while cb < c {
+        let two = c - cb >= 32;
+        for y in 0..h {
+            let mut x = 0;
+            while x < w {
+                let p = if w - x >= 7 { 7 } else { 1 };
+                // SAFETY (every call): pixels x..x + p of row y and channels
+                // cb..cb + 16 * NB exist (p <= w - x, NB blocks fit in c - cb).
+                match (p, two) {
+                    (7, true) => conv::tile512::<7, 2>(&g, y, x, cb),
+                    (7, false) => conv::tile512::<7, 1>(&g, y, x, cb),
+                    (_, true) => conv::tile512::<1, 2>(&g, y, x, cb),
+                    (_, false) => conv::tile512::<1, 1>(&g, y, x, cb),
+                }
+                x += p;
+            }
+        }
+        cb += if two { 32 } else { 16 };
+    }
+}
+
+/// As [`conv3x3_avx512`] with AVX2 and FMA: 8 lanes, tiles of 5 pixels by 2 blocks.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA, `c % 8 == 0`, and the slices must hold the sizes
+/// of [`conv3x3_avx512`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+pub unsafe fn conv3x3_avx2(xp: &[f32], wp: &[f32], c: usize, h: usize, w: usize, out: &mut [f32]) {
+    let g = conv::Geom {
+        xp: xp.as_ptr(),
+        wp: wp.as_ptr(),
+        out: out.as_mut_ptr(),
+        c,
+        w,
+    };
+    let mut cb = 0;
+    while cb < c {
+        let two = c - cb >= 16;
+        for y in 0..h {
+            let mut x = 0;
+            while x < w {
+                let p = if w - x >= 5 { 5 } else { 1 };
+                // SAFETY (every call): as in `conv3x3_avx512`, with blocks of 8.
+                match (p, two) {
+                    (5, true) => conv::tile256::<5, 2>(&g, y, x, cb),
+                    (5, false) => conv::tile256::<5, 1>(&g, y, x, cb),
+                    (_, true) => conv::tile256::<1, 2>(&g, y, x, cb),
+                    (_, false) => conv::tile256::<1, 1>(&g, y, x, cb),
+                }
+                x += p;
+            }
+        }
+        cb += if two { 16 } else { 8 };
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::needless_range_loop)] // tiles index accumulators by (pixel, block)
+mod conv {
+    use std::arch::x86_64::*;
+
+    /// The convolution's buffers (see `conv3x3_avx512` for their sizes).
+    pub struct Geom {
+        pub xp: *const f32,
+        pub wp: *const f32,
+        pub out: *mut f32,
+        pub c: usize,
+        pub w: usize,
+    }
+
+    /// Outputs of pixels `x..x + P` of row `y`, channels `cb..cb + 16 * NB`.
+    ///
+    /// # Safety
+    /// AVX-512F; those pixels and channels exist in the buffers of `g`.
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    pub unsafe fn tile512<const P: usize, const NB: usize>(
+        g: &Geom,
+        y: usize,
+        x: usize,
+        cb: usize,
+    ) {
+        let (c, pw) = (g.c, g.w + 2);
+        let mut acc = [[_mm512_setzero_ps(); NB]; P];
+        for ky in 0..3 {
+            for kx in 0..3 {
+                let xrow = g.xp.add(((y + ky) * pw + x + kx) * c);
+                let wk = g.wp.add((ky * 3 + kx) * c * c + cb);
+                for i in 0..c {
+                    let wv: [__m512; NB] =
+                        std::array::from_fn(|b| _mm512_loadu_ps(wk.add(i * c + 16 * b)));
+                    for p in 0..P {
+                        let xv = _mm512_set1_ps(*xrow.add(p * c + i));
+                        for b in 0..NB {
+                            acc[p][b] = _mm512_fmadd_ps(wv[b], xv, acc[p][b]);
+                        }
+                    }
+                }
+            }
+        }
+        for p in 0..P {
+            for b in 0..NB {
+                _mm512_storeu_ps(g.out.add((y * g.w + x + p) * c + cb + 16 * b), acc[p][b]);
+            }
+        }
+    }
+
+    /// As [`tile512`] with 8-lane blocks.
+    ///
+    /// # Safety
+    /// AVX2 and FMA; those pixels and channels exist in the buffers of `g`.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    pub unsafe fn tile256<const P: usize, const NB: usize>(
+        g: &Geom,
+        y: usize,
+        x: usize,
+        cb: usize,
+    ) {
+        let (c, pw) = (g.c, g.w + 2);
+        let mut acc = [[_mm256_setzero_ps(); NB]; P];
+        for ky in 0..3 {
+            for kx in 0..3 {
+                let xrow = g.xp.add(((y + ky) * pw + x + kx) * c);
+                let wk = g.wp.add((ky * 3 + kx) * c * c + cb);
+                for i in 0..c {
+                    let wv: [__m256; NB] =
+                        std::array::from_fn(|b| _mm256_loadu_ps(wk.add(i * c + 8 * b)));
+                    for p in 0..P {
+                        let xv = _mm256_set1_ps(*xrow.add(p * c + i));
+                        for b in 0..NB {
+                            acc[p][b] = _mm256_fmadd_ps(wv[b], xv, acc[p][b]);
+                        }
+                    }
+                }
+            }
+        }
+        for p in 0..P {
+            for b in 0..NB {
+                _mm256_storeu_ps(g.out.add((y * g.w + x + p) * c + cb + 8 * b), acc[p][b]);
+            }
+        }
+    }
 }
 
 #[cfg(target_arch = "x86_64")]

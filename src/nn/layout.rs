@@ -14,6 +14,8 @@ pub enum Arch {
 }
 
 /// How the recurrent layer is computed (both give the same function; see tests).
+/// `fused` is the Rust kernel: the depthwise recurrence for `thesis`, the full 3 x 3
+/// convolution kernel for the author's variants.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum RecurrentImpl {
@@ -24,55 +26,186 @@ pub enum RecurrentImpl {
     Libtorch,
 }
 
+/// Which recurrent layer follows conv1 (`docs/networks.md` gives every rule).
+///
+/// In a config, `net.recurrent` takes `false` (none), `true` (= `thesis`) or a variant
+/// name; it is written back as `false` or the name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
+pub enum Recurrent {
+    /// No recurrent layer.
+    #[default]
+    None,
+    /// The thesis text's layer: depthwise 3 x 3, `p = ReLU(o + dw(p))`, K = 21.
+    Thesis,
+    /// The author's `RecurrentLargeModel`: `r = o + conv(o)`, then `r = r + conv(r)`,
+    /// 20 full 3 x 3 convolutions C -> C, no ReLU inside.
+    Released,
+    /// The author's `IotasRecurrentLargeModel`: `t = m * o`, `r = ReLU(conv(r) + t)`.
+    Iotas,
+    /// The author's `IotasRecurrentLargeModelRELU`: `r = conv(r) + t`, no ReLU inside.
+    IotasLinear,
+    /// The author's `EvoRecurrentLargeModel`: an evolvable iteration count per feature.
+    Evolvable,
+}
+
+impl Recurrent {
+    /// Every variant, in the order of the docs.
+    pub const ALL: [Recurrent; 6] = [
+        Recurrent::None,
+        Recurrent::Thesis,
+        Recurrent::Released,
+        Recurrent::Iotas,
+        Recurrent::IotasLinear,
+        Recurrent::Evolvable,
+    ];
+
+    /// The config name: `none`, `thesis`, `released`, `iotas`, `iotas-linear`,
+    /// `evolvable`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Recurrent::None => "none",
+            Recurrent::Thesis => "thesis",
+            Recurrent::Released => "released",
+            Recurrent::Iotas => "iotas",
+            Recurrent::IotasLinear => "iotas-linear",
+            Recurrent::Evolvable => "evolvable",
+        }
+    }
+
+    /// Parses a variant name (also `false` / `true`); the error lists the valid names.
+    pub fn parse(s: &str) -> Result<Self, String> {
+        match s {
+            "false" => return Ok(Recurrent::None),
+            "true" => return Ok(Recurrent::Thesis),
+            _ => {}
+        }
+        Self::ALL
+            .into_iter()
+            .find(|v| v.name() == s)
+            .ok_or_else(|| {
+                format!(
+                "net.recurrent = {s:?} is not a recurrent variant: use false, true or one of {}",
+                Self::ALL.map(|v| v.name()).join(", ")
+            )
+            })
+    }
+
+    /// Whether the network has a recurrent layer.
+    pub fn is_some(self) -> bool {
+        self != Recurrent::None
+    }
+
+    /// Whether the layer is a full 3 x 3 convolution C -> C (every variant but `thesis`).
+    pub fn is_full(self) -> bool {
+        !matches!(self, Recurrent::None | Recurrent::Thesis)
+    }
+}
+
+impl Serialize for Recurrent {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Recurrent::None => s.serialize_bool(false),
+            v => s.serialize_str(v.name()),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for Recurrent {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Raw {
+            Bool(bool),
+            Name(String),
+        }
+        match Raw::deserialize(d)? {
+            Raw::Bool(false) => Ok(Recurrent::None),
+            Raw::Bool(true) => Ok(Recurrent::Thesis),
+            Raw::Name(n) => Recurrent::parse(&n).map_err(serde::de::Error::custom),
+        }
+    }
+}
+
 /// Architecture choices of a network.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct NetConfig {
     /// `large` (Nature DQN) or `small` (A3C).
     pub arch: Arch,
-    /// Add the recurrent convolution layer after conv1.
+    /// The recurrent layer after conv1: `false`, `true` (= `thesis`) or a variant name.
     #[serde(default)]
-    pub recurrent: bool,
-    /// Iterations K of the recurrent layer (default: conv1's output width, 21 on 84x84).
+    pub recurrent: Recurrent,
+    /// Iterations K of the recurrent layer (default per variant: conv1's output width,
+    /// 21, for `thesis`; 20 convolutions for `released`, `iotas` and `iotas-linear`, as
+    /// the author's code; conv1's output height, 21, for `evolvable`).
     #[serde(default)]
     pub recurrent_iters: Option<usize>,
-    /// Standard deviation of the recurrent kernel's initial weights.
+    /// Standard deviation of the `thesis` kernel's initial weights (the author's
+    /// variants initialise as the author's code, `docs/networks.md`).
     #[serde(default = "default_rec_std")]
     pub recurrent_init_std: f32,
     /// Implementation of the recurrent layer.
     #[serde(default)]
     pub recurrent_impl: RecurrentImpl,
+    /// `evolvable` only: probability that a feature's gate is zeroed in a forward pass
+    /// (the author's recurrent dropout, 0.1), drawn from the episode's seed; 0 = off.
+    #[serde(default = "default_rec_dropout")]
+    pub recurrent_dropout: f32,
 }
 
 fn default_rec_std() -> f32 {
     DEFAULT_REC_INIT_STD
 }
 
+fn default_rec_dropout() -> f32 {
+    DEFAULT_REC_DROPOUT
+}
+
 /// Default initial std of the recurrent kernel: the fan-in rule (1/sqrt(9)) scaled by
 /// 0.1 as for the output layer, so that the initial recurrence is a contraction.
 pub const DEFAULT_REC_INIT_STD: f32 = 0.1 / 3.0;
 
+/// The `evolvable` variant's recurrent dropout in the author's code.
+pub const DEFAULT_REC_DROPOUT: f32 = 0.1;
+
+/// Convolutions of the author's `released`, `iotas` and `iotas-linear` layers
+/// (`iterations=20` in its models).
+pub const AUTHOR_REC_ITERS: usize = 20;
+
 impl NetConfig {
-    pub fn new(arch: Arch, recurrent: bool) -> Self {
+    pub fn new(arch: Arch, recurrent: impl Into<Recurrent>) -> Self {
         Self {
             arch,
-            recurrent,
+            recurrent: recurrent.into(),
             recurrent_iters: None,
             recurrent_init_std: DEFAULT_REC_INIT_STD,
             recurrent_impl: RecurrentImpl::Fused,
+            recurrent_dropout: DEFAULT_REC_DROPOUT,
         }
     }
 
-    /// Short name used in run folders: `large`, `large-rec`, `small`, `small-rec`.
+    /// Short name used in run folders and elite files: `large`, `large-rec` (the
+    /// `thesis` layer), `large-rec-released`, `large-rec-iotas`,
+    /// `large-rec-iotas-linear`, `large-rec-evolvable`, and the same with `small`.
     pub fn tag(&self) -> String {
         let a = match self.arch {
             Arch::Large => "large",
             Arch::Small => "small",
         };
-        if self.recurrent {
-            format!("{a}-rec")
+        match self.recurrent {
+            Recurrent::None => a.to_string(),
+            Recurrent::Thesis => format!("{a}-rec"),
+            v => format!("{a}-rec-{}", v.name()),
+        }
+    }
+}
+
+impl From<bool> for Recurrent {
+    fn from(b: bool) -> Self {
+        if b {
+            Recurrent::Thesis
         } else {
-            a.to_string()
+            Recurrent::None
         }
     }
 }
@@ -207,9 +340,51 @@ pub fn conv1_shape(cfg: &NetConfig, io: IoShape) -> (usize, usize, usize) {
 }
 
 /// Iterations K of the recurrent layer: `net.recurrent_iters`, by default conv1's output
-/// width (21 for the Large net on 84 x 84), the thesis' choice.
+/// width (21 for the Large net on 84 x 84) for `thesis`, the thesis' choice; 20 for
+/// `released`, `iotas` and `iotas-linear` (the author's `iterations=20`); conv1's output
+/// height (21) for `evolvable` (the author's `tensor_size`, which also scales the gate).
 pub fn recurrent_iters(cfg: &NetConfig, io: IoShape) -> usize {
-    cfg.recurrent_iters.unwrap_or(conv1_shape(cfg, io).2)
+    let (_, h, w) = conv1_shape(cfg, io);
+    cfg.recurrent_iters.unwrap_or(match cfg.recurrent {
+        Recurrent::Released | Recurrent::Iotas | Recurrent::IotasLinear => AUTHOR_REC_ITERS,
+        Recurrent::Evolvable => h,
+        Recurrent::None | Recurrent::Thesis => w,
+    })
+}
+
+/// The recurrent layer's tensors for `c` features. The author's variants follow Uber's
+/// `dqn.Model` initialisation, N(0, 1) * std / sqrt(fan_in) with fan_in the product of
+/// all but the last dimension of the author's shapes (`(3, 3, C, C)` and `(1, C)`), in
+/// the author's creation order (multiplier or gate before the weights). The weights are
+/// stored `[out, in, 3, 3]` as every other convolution here.
+fn push_recurrent(l: &mut Layout, cfg: &NetConfig, c: usize) {
+    let full_std = |std: f32| Init::Normal {
+        std: std / ((9 * c) as f32).sqrt(),
+    };
+    let weight = vec![c, c, 3, 3];
+    match cfg.recurrent {
+        Recurrent::None => {}
+        Recurrent::Thesis => l.push(
+            "recurrent.weight",
+            vec![c, 1, 3, 3],
+            Init::Normal {
+                std: cfg.recurrent_init_std,
+            },
+        ),
+        Recurrent::Released => l.push("recurrent.weight", weight, full_std(0.1)),
+        Recurrent::Iotas | Recurrent::IotasLinear => {
+            l.push(
+                "recurrent.multiplier",
+                vec![1, c],
+                Init::Normal { std: 1.0 },
+            );
+            l.push("recurrent.weight", weight, full_std(1.0));
+        }
+        Recurrent::Evolvable => {
+            l.push("recurrent.gate", vec![1, c], Init::Normal { std: 0.5 });
+            l.push("recurrent.weight", weight, full_std(0.1));
+        }
+    }
 }
 
 /// The parameter layout of a network (creation order: conv1, [recurrent], conv2.., fc, out).
@@ -230,14 +405,8 @@ pub fn layout(cfg: &NetConfig, io: IoShape) -> Layout {
             Init::Normal { std },
         );
         l.push(&format!("conv{}.bias", i + 1), vec![s.out], Init::Zero);
-        if i == 0 && cfg.recurrent {
-            l.push(
-                "recurrent.weight",
-                vec![s.out, 1, 3, 3],
-                Init::Normal {
-                    std: cfg.recurrent_init_std,
-                },
-            );
+        if i == 0 {
+            push_recurrent(&mut l, cfg, s.out);
         }
     }
     let std = 1.0 / (flat as f32).sqrt();

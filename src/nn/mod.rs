@@ -2,9 +2,12 @@
 //!
 //! * Large (Nature DQN): conv 32 8x8/4, conv 64 4x4/2, conv 64 3x3/1, fc 512, fc actions.
 //! * Small (A3C): conv 16 8x8/4, conv 32 4x4/2, fc 256, fc actions.
-//! * Recurrent variant: after conv1's ReLU, `p(0) = o`, `p(t+1) = ReLU(o + dw(p(t)))`
-//!   for `t < K`, `dw` a depthwise 3x3 convolution (padding 1, no bias, one kernel per
-//!   feature); `p(K)` goes on to conv2. `K` defaults to conv1's output width.
+//! * Recurrent layer after conv1's ReLU ([`Recurrent`], `docs/networks.md`): `thesis`,
+//!   `p(0) = o`, `p(t+1) = ReLU(o + dw(p(t)))` for `t < K`, `dw` a depthwise 3x3
+//!   convolution (padding 1, no bias, one kernel per feature), `K` = conv1's output
+//!   width; or one of the author's full 3 x 3 variants (`released`, `iotas`,
+//!   `iotas-linear`, `evolvable`), computed by [`FullRecurrence`]. `evolvable` draws its
+//!   recurrent dropout from a per-lane RNG seeded by [`Network::start_episode`].
 //!
 //! Padding is TF-style SAME (the extra pad goes right and bottom); ReLU follows every
 //! hidden layer. All parameters live in one flat `f32` vector in the explicit order of
@@ -13,7 +16,9 @@
 //! of the network's own input buffer, which environments write into directly.
 use crate::nn::dense::Dense;
 use crate::nn::layout::{geometry, ConvGeom};
-use crate::nn::recurrence::{recurrence, recurrence_scratch_len};
+use crate::nn::recurrence::{recurrence, recurrence_scratch_len, FullRecurrence, FullRule};
+use rand::{RngExt, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
 use tch::{Device, Kind, Tensor};
 
 pub mod dense;
@@ -23,8 +28,9 @@ pub mod recurrence;
 
 pub use layout::{
     conv1_shape, layout, recurrent_iters, same_pad, Arch, Entry, Init, IoShape, Layout, NetConfig,
-    RecurrentImpl, DEFAULT_REC_INIT_STD,
+    Recurrent, RecurrentImpl, AUTHOR_REC_ITERS, DEFAULT_REC_DROPOUT, DEFAULT_REC_INIT_STD,
 };
+pub use recurrence::ConvKernel;
 
 /// Errors building or running a network.
 #[derive(Debug, thiserror::Error)]
@@ -56,6 +62,14 @@ pub struct Network {
     layout: Layout,
     rec_iters: usize,
     rec_offset: usize,
+    /// Offset of `recurrent.multiplier` or `recurrent.gate` (author's variants).
+    rec_extra: usize,
+    /// The author's variants' buffers.
+    full: Option<FullRecurrence>,
+    /// Per-lane RNG of the recurrent dropout (`evolvable`), set per episode.
+    lane_rng: Vec<Xoshiro256PlusPlus>,
+    /// `evolvable`: iterations of each feature in the current forward pass.
+    counts: Vec<usize>,
     params: Vec<f32>,
     input: Vec<f32>,
     out: Vec<f32>,
@@ -144,6 +158,14 @@ impl Network {
             Some(e) => (Some(view(&params, e.offset, &e.shape)?), e.offset),
             None => (None, 0),
         };
+        let rec_extra = layout
+            .get("recurrent.multiplier")
+            .or_else(|| layout.get("recurrent.gate"))
+            .map_or(0, |e| e.offset);
+        let full = cfg
+            .recurrent
+            .is_full()
+            .then(|| FullRecurrence::new(g1.spec.out, g1.out_h, g1.out_w));
         let (hid, fan_in) = (fw.shape[0], fw.shape[1]);
         if fan_in != flat || ow.shape != [io.actions, hid] {
             return Err(NetError::Invalid("fully connected layer shapes".into()));
@@ -160,6 +182,12 @@ impl Network {
             rec_w,
             rec_iters: layout::recurrent_iters(cfg, io),
             rec_offset,
+            rec_extra,
+            full,
+            lane_rng: (0..batch)
+                .map(|_| Xoshiro256PlusPlus::seed_from_u64(0))
+                .collect(),
+            counts: vec![0; g1.spec.out],
             cfg: cfg.clone(),
             io,
             batch,
@@ -213,10 +241,51 @@ impl Network {
         let n = self.io.channels * self.io.height * self.io.width;
         &mut self.input[i * n..(i + 1) * n]
     }
-    /// Copies input `from` of the batch over input `to`.
+    /// Copies input `from` of the batch over input `to`, with its lane's dropout RNG
+    /// (the lane moves).
     pub fn move_input(&mut self, from: usize, to: usize) {
         let n = self.io.channels * self.io.height * self.io.width;
         self.input.copy_within(from * n..(from + 1) * n, to * n);
+        self.lane_rng[to] = self.lane_rng[from].clone();
+    }
+
+    /// Starts an episode on lane `lane`: seeds the lane's recurrent-dropout RNG (used by
+    /// `evolvable` only) with `seed`, which the caller derives from the episode's seed,
+    /// so an episode draws the same dropout whatever lane or lockstep width plays it.
+    pub fn start_episode(&mut self, lane: usize, seed: u64) {
+        self.lane_rng[lane] = Xoshiro256PlusPlus::seed_from_u64(seed);
+    }
+
+    /// Uses `kernel` for the author's variants' convolutions (tests, bench); panics if
+    /// the CPU cannot run it. Every kernel gives the same bits.
+    pub fn set_conv_kernel(&mut self, kernel: ConvKernel) {
+        if let Some(f) = self.full.as_mut() {
+            f.set_kernel(kernel);
+        }
+    }
+
+    /// `evolvable`: each feature's iteration count `min(round(|g * K|), K)` (ties to
+    /// even, as TensorFlow's `round`), zeroed with probability `recurrent_dropout` by
+    /// draws from lane `lane`'s RNG (one uniform per feature and forward pass, in
+    /// feature order, as the author's `random_uniform` of the gate's shape).
+    fn gate_counts(&mut self, lane: usize) {
+        let c = self.counts.len();
+        let k = self.rec_iters;
+        let p = self.cfg.recurrent_dropout;
+        let gate = &self.params[self.rec_extra..self.rec_extra + c];
+        for (n, &g) in self.counts.iter_mut().zip(gate) {
+            let r = (g * k as f32).abs().round_ties_even();
+            // `as usize` saturates (NaN gives 0); more than K iterations act as K.
+            *n = (r as usize).min(k);
+        }
+        if p > 0.0 {
+            let rng = &mut self.lane_rng[lane];
+            for n in self.counts.iter_mut() {
+                if rng.random::<f32>() < p {
+                    *n = 0;
+                }
+            }
+        }
     }
     /// Outputs of the last forward pass for input `i`.
     pub fn outputs(&self, i: usize) -> &[f32] {
@@ -235,8 +304,13 @@ impl Network {
         Ok(y.f_relu()?)
     }
 
-    /// The recurrent layer on conv1's output `o` of the first `n` inputs.
-    fn recurrent(&mut self, o: &Tensor, n: usize) -> Result<Tensor, NetError> {
+    /// The recurrent layer on conv1's output `o` of input `lane` (one input), stopped
+    /// after `limit` iterations (K in a forward pass; fewer for activation pictures).
+    fn recurrent(&mut self, o: &Tensor, lane: usize, limit: usize) -> Result<Tensor, NetError> {
+        if self.cfg.recurrent.is_full() {
+            return self.recurrent_full(o, lane, limit);
+        }
+        let n = 1;
         let g = self.convs[0].geom;
         match self.cfg.recurrent_impl {
             RecurrentImpl::Libtorch => {
@@ -245,7 +319,7 @@ impl Network {
                     .as_ref()
                     .ok_or_else(|| NetError::Invalid("no recurrent kernel".into()))?;
                 let mut p = o.shallow_clone();
-                for _ in 0..self.rec_iters {
+                for _ in 0..limit {
                     let d =
                         p.f_conv2d::<&Tensor>(w, None, [1, 1], [1, 1], [1, 1], g.spec.out as i64)?;
                     p = (o + d).f_relu()?;
@@ -281,10 +355,92 @@ impl Network {
                     g.spec.out,
                     g.out_h,
                     g.out_w,
-                    self.rec_iters,
+                    limit,
                     &mut self.rec.scratch,
                     out_s,
                 );
+                Ok(out)
+            }
+        }
+    }
+
+    /// The author's variants (`docs/networks.md`) on one input's conv1 maps `o`.
+    fn recurrent_full(
+        &mut self,
+        o: &Tensor,
+        lane: usize,
+        limit: usize,
+    ) -> Result<Tensor, NetError> {
+        let g = self.convs[0].geom;
+        let c = g.spec.out;
+        let variant = self.cfg.recurrent;
+        if variant == Recurrent::Evolvable {
+            self.gate_counts(lane);
+        }
+        let rule = match variant {
+            Recurrent::Iotas => FullRule::Iotas,
+            Recurrent::IotasLinear => FullRule::IotasLinear,
+            _ => FullRule::Residual,
+        };
+        let counts = (variant == Recurrent::Evolvable).then_some(&self.counts[..]);
+        let k = self.rec_iters.min(limit);
+        let shape = [1, c as i64, g.out_h as i64, g.out_w as i64];
+        match self.cfg.recurrent_impl {
+            RecurrentImpl::Libtorch => {
+                let w = self
+                    .rec_w
+                    .as_ref()
+                    .ok_or_else(|| NetError::Invalid("no recurrent kernel".into()))?;
+                let extra = &self.params[self.rec_extra..self.rec_extra + c];
+                let t = match rule {
+                    FullRule::Residual => None,
+                    _ => Some(o * Tensor::f_from_slice(extra)?.f_view([1, c as i64, 1, 1])?),
+                };
+                let mut r = o.shallow_clone();
+                for i in 0..k {
+                    if let Some(n) = counts {
+                        if n.iter().all(|&m| m <= i) {
+                            break;
+                        }
+                    }
+                    let d = r.f_conv2d::<&Tensor>(w, None, [1, 1], [1, 1], [1, 1], 1)?;
+                    r = match (&t, counts) {
+                        (Some(t), _) if rule == FullRule::Iotas => (d + t).f_relu()?,
+                        (Some(t), _) => d + t,
+                        (None, Some(n)) => {
+                            let m: Vec<f32> =
+                                n.iter().map(|&m| if m > i { 1.0 } else { 0.0 }).collect();
+                            &r + d * Tensor::f_from_slice(&m)?.f_view([1, c as i64, 1, 1])?
+                        }
+                        (None, None) => &r + d,
+                    };
+                }
+                Ok(r.f_relu()?)
+            }
+            RecurrentImpl::Fused => {
+                let len = c * g.out_h * g.out_w;
+                let o = o.f_contiguous()?;
+                let out = Tensor::f_empty(shape, (Kind::Float, Device::Cpu))?;
+                if o.numel() != len || out.numel() != len || o.kind() != Kind::Float {
+                    return Err(NetError::Invalid(
+                        "recurrent layer: unexpected feature-map shape".into(),
+                    ));
+                }
+                // SAFETY: as in `recurrent`: contiguous f32 CPU tensors of `len` elements,
+                // `out` freshly allocated and not otherwise accessed while the slices live.
+                let (o_s, out_s) = unsafe {
+                    (
+                        std::slice::from_raw_parts(o.data_ptr() as *const f32, len),
+                        std::slice::from_raw_parts_mut(out.data_ptr() as *mut f32, len),
+                    )
+                };
+                let weight = &self.params[self.rec_offset..self.rec_offset + c * c * 9];
+                let extra = &self.params[self.rec_extra..self.rec_extra + c];
+                let full = self
+                    .full
+                    .as_mut()
+                    .ok_or_else(|| NetError::Invalid("no recurrent buffers".into()))?;
+                full.run(rule, o_s, weight, extra, counts, k, out_s);
                 Ok(out)
             }
         }
@@ -298,16 +454,17 @@ impl Network {
         let mut base = vec![0f32; o.numel()];
         o.f_copy_data(&mut base, o.numel())?;
         let mut maps = Vec::new();
-        if self.cfg.recurrent {
-            let saved = self.rec_iters;
+        if self.cfg.recurrent.is_some() {
+            // Every picture draws the same dropout (`evolvable`): the lane's RNG as now.
+            let rng = self.lane_rng[0].clone();
             for &k in iters {
-                self.rec_iters = k.min(saved);
-                let p = self.recurrent(&o, 1)?;
+                self.lane_rng[0] = rng.clone();
+                let k = k.min(self.rec_iters);
+                let p = self.recurrent(&o, 0, k)?;
                 let mut v = vec![0f32; p.numel()];
                 p.f_contiguous()?.f_copy_data(&mut v, p.numel())?;
-                maps.push((self.rec_iters, v));
+                maps.push((k, v));
             }
-            self.rec_iters = saved;
         }
         Ok((base, maps))
     }
@@ -332,8 +489,8 @@ impl Network {
         for i in 0..n {
             let x = self.input_t.f_narrow(0, i as i64, 1)?;
             let mut h = self.conv(&x, &self.convs[0])?;
-            if self.cfg.recurrent {
-                h = self.recurrent(&h, 1)?;
+            if self.cfg.recurrent.is_some() {
+                h = self.recurrent(&h, i, self.rec_iters)?;
             }
             for c in &self.convs[1..] {
                 h = self.conv(&h, c)?;

@@ -1,4 +1,5 @@
-//! The thesis text's recurrent layer as one fused kernel over the feature maps' memory.
+//! The recurrent layers in Rust: the thesis text's depthwise layer as one fused kernel
+//! over the feature maps' memory, and the author's full 3 x 3 variants ([`FullRecurrence`]).
 use super::kernels;
 
 /// Scratch floats [`recurrence`] needs for maps of `h x w`.
@@ -111,6 +112,276 @@ pub(super) fn recurrence_body(
         let dst = &mut out[i * plane..(i + 1) * plane];
         for y in 0..h {
             dst[y * w..(y + 1) * w].copy_from_slice(&fin[(y + 1) * pw + 1..(y + 1) * pw + 1 + w]);
+        }
+    }
+}
+
+/// Which code computes the full 3 x 3 convolution of the author's variants. Every path
+/// gives the same bits (each output is one chain of fused multiply-adds in the same
+/// order; tested), so the choice is speed only.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ConvKernel {
+    /// Plain Rust (`f32::mul_add`).
+    Portable,
+    /// AVX2 + FMA, 8 lanes.
+    Avx2,
+    /// AVX-512F, 16 lanes.
+    Avx512,
+}
+
+impl ConvKernel {
+    /// The fastest path this CPU runs for `c` channels.
+    pub fn best(c: usize) -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if c % 16 == 0 && std::arch::is_x86_feature_detected!("avx512f") {
+                return ConvKernel::Avx512;
+            }
+            if c % 8 == 0
+                && std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                return ConvKernel::Avx2;
+            }
+        }
+        let _ = c;
+        ConvKernel::Portable
+    }
+
+    /// Whether this CPU can run the path for `c` channels.
+    pub fn available(self, c: usize) -> bool {
+        match self {
+            ConvKernel::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            ConvKernel::Avx2 => {
+                c % 8 == 0
+                    && std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+            }
+            #[cfg(target_arch = "x86_64")]
+            ConvKernel::Avx512 => c % 16 == 0 && std::arch::is_x86_feature_detected!("avx512f"),
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        }
+    }
+}
+
+/// A full 3 x 3 convolution `c -> c`, stride 1, zero padding 1, no bias, channels last:
+/// `out[(y * w + x) * c + o] = sum over (ky, kx, i), in that order, of
+/// wp[((ky * 3 + kx) * c + i) * c + o] * xp[((y + ky) * (w + 2) + x + kx) * c + i]`,
+/// each term one fused multiply-add onto the running sum (from 0). `xp` is the input
+/// with a zero border, `(h + 2) x (w + 2) x c`; `wp` the weights `[ky][kx][in][out]`.
+///
+/// Panics if a slice is too short or the path cannot run here ([`ConvKernel::available`]).
+#[allow(clippy::too_many_arguments)]
+pub fn conv3x3(
+    kernel: ConvKernel,
+    xp: &[f32],
+    wp: &[f32],
+    c: usize,
+    h: usize,
+    w: usize,
+    out: &mut [f32],
+) {
+    assert!(xp.len() >= (h + 2) * (w + 2) * c && wp.len() >= 9 * c * c);
+    assert!(out.len() >= h * w * c && kernel.available(c));
+    match kernel {
+        ConvKernel::Portable => conv3x3_portable(xp, wp, c, h, w, out),
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `available` checked AVX2, FMA and `c % 8 == 0`; the slices' lengths
+        // were checked above.
+        ConvKernel::Avx2 => unsafe { kernels::conv3x3_avx2(xp, wp, c, h, w, out) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `available` checked AVX-512F and `c % 16 == 0`; lengths as above.
+        ConvKernel::Avx512 => unsafe { kernels::conv3x3_avx512(xp, wp, c, h, w, out) },
+        #[cfg(not(target_arch = "x86_64"))]
+        _ => unreachable!("checked by available"),
+    }
+}
+
+fn conv3x3_portable(xp: &[f32], wp: &[f32], c: usize, h: usize, w: usize, out: &mut [f32]) {
+    let pw = w + 2;
+    for y in 0..h {
+        for x in 0..w {
+            let o = &mut out[(y * w + x) * c..(y * w + x + 1) * c];
+            o.fill(0.0);
+            for ky in 0..3 {
+                for kx in 0..3 {
+                    let at = ((y + ky) * pw + x + kx) * c;
+                    let px = &xp[at..at + c];
+                    let wk = &wp[(ky * 3 + kx) * c * c..(ky * 3 + kx + 1) * c * c];
+                    for (i, &v) in px.iter().enumerate() {
+                        for (s, &wv) in o.iter_mut().zip(&wk[i * c..(i + 1) * c]) {
+                            *s = wv.mul_add(v, *s);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// How the author's variants combine the convolution with the previous state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FullRule {
+    /// `r = r + conv(r)` (`released`; `evolvable` for its active features).
+    Residual,
+    /// `r = ReLU(conv(r) + t)` (`iotas`).
+    Iotas,
+    /// `r = conv(r) + t` (`iotas-linear`).
+    IotasLinear,
+}
+
+/// `max(v, 0)` as the vector code computes it (`v > 0 ? v : 0`, NaN gives 0).
+#[inline(always)]
+fn relu(v: f32) -> f32 {
+    if v > 0.0 {
+        v
+    } else {
+        0.0
+    }
+}
+
+/// The author's recurrent layers on one input's conv1 maps, with the buffers they need
+/// (allocated once).
+pub struct FullRecurrence {
+    c: usize,
+    h: usize,
+    w: usize,
+    /// Current and next state, channels last with a zero border.
+    cur: Vec<f32>,
+    nxt: Vec<f32>,
+    /// The convolution's output, channels last.
+    acc: Vec<f32>,
+    /// `t = m * o`, channels last (`iotas`).
+    base: Vec<f32>,
+    /// The weights repacked `[ky][kx][in][out]`.
+    wp: Vec<f32>,
+    kernel: ConvKernel,
+}
+
+impl FullRecurrence {
+    /// Buffers for `c` maps of `h x w`, computed with the fastest path of this CPU.
+    pub fn new(c: usize, h: usize, w: usize) -> Self {
+        let padded = (h + 2) * (w + 2) * c;
+        Self {
+            c,
+            h,
+            w,
+            cur: vec![0.0; padded],
+            nxt: vec![0.0; padded],
+            acc: vec![0.0; h * w * c],
+            base: vec![0.0; h * w * c],
+            wp: vec![0.0; 9 * c * c],
+            kernel: ConvKernel::best(c),
+        }
+    }
+
+    /// Uses `kernel` from now on (tests and the bench); panics if it cannot run here.
+    pub fn set_kernel(&mut self, kernel: ConvKernel) {
+        assert!(
+            kernel.available(self.c),
+            "{kernel:?} cannot run on this CPU"
+        );
+        self.kernel = kernel;
+    }
+
+    /// The path in use.
+    pub fn kernel(&self) -> ConvKernel {
+        self.kernel
+    }
+
+    /// Runs the layer on `o` (`[c][h][w]`, one input) into `out` (same shape), with the
+    /// final ReLU: `iters` convolutions of `weight` (`[out][in][3][3]`) combined by
+    /// `rule` (`mult`: the multiplier `m` of the iotas rules). With `counts`
+    /// (`evolvable`), iteration `i` updates only the features `f` with `counts[f] > i`
+    /// (the others' weights are zero in the author's code, so they keep their value),
+    /// and the loop stops once no feature is active.
+    #[allow(clippy::too_many_arguments)]
+    pub fn run(
+        &mut self,
+        rule: FullRule,
+        o: &[f32],
+        weight: &[f32],
+        mult: &[f32],
+        counts: Option<&[usize]>,
+        iters: usize,
+        out: &mut [f32],
+    ) {
+        let (c, h, w) = (self.c, self.h, self.w);
+        let pw = w + 2;
+        let plane = h * w;
+        for co in 0..c {
+            for ci in 0..c {
+                for k in 0..9 {
+                    self.wp[(k * c + ci) * c + co] = weight[(co * c + ci) * 9 + k];
+                }
+            }
+        }
+        self.cur.fill(0.0);
+        self.nxt.fill(0.0);
+        for y in 0..h {
+            for x in 0..w {
+                let at = ((y + 1) * pw + x + 1) * c;
+                for f in 0..c {
+                    self.cur[at + f] = o[f * plane + y * w + x];
+                }
+            }
+        }
+        if rule != FullRule::Residual {
+            for p in 0..plane {
+                for f in 0..c {
+                    self.base[p * c + f] = mult[f] * o[f * plane + p];
+                }
+            }
+        }
+        for i in 0..iters {
+            if let Some(n) = counts {
+                if n.iter().all(|&k| k <= i) {
+                    break;
+                }
+            }
+            conv3x3(self.kernel, &self.cur, &self.wp, c, h, w, &mut self.acc);
+            for y in 0..h {
+                for x in 0..w {
+                    let at = ((y + 1) * pw + x + 1) * c;
+                    let p = (y * w + x) * c;
+                    let prev = &self.cur[at..at + c];
+                    let next = &mut self.nxt[at..at + c];
+                    let acc = &self.acc[p..p + c];
+                    match (rule, counts) {
+                        (FullRule::Residual, None) => {
+                            for f in 0..c {
+                                next[f] = prev[f] + acc[f];
+                            }
+                        }
+                        (FullRule::Residual, Some(n)) => {
+                            for f in 0..c {
+                                next[f] = if n[f] > i { prev[f] + acc[f] } else { prev[f] };
+                            }
+                        }
+                        (FullRule::Iotas, _) => {
+                            for f in 0..c {
+                                next[f] = relu(acc[f] + self.base[p + f]);
+                            }
+                        }
+                        (FullRule::IotasLinear, _) => {
+                            for f in 0..c {
+                                next[f] = acc[f] + self.base[p + f];
+                            }
+                        }
+                    }
+                }
+            }
+            std::mem::swap(&mut self.cur, &mut self.nxt);
+        }
+        for y in 0..h {
+            for x in 0..w {
+                let at = ((y + 1) * pw + x + 1) * c;
+                for f in 0..c {
+                    out[f * plane + y * w + x] = relu(self.cur[at + f]);
+                }
+            }
         }
     }
 }
