@@ -140,10 +140,36 @@ impl AtariConfig {
     }
 }
 
+/// The search algorithm (`docs/deep-ga.md`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Algorithm {
+    /// The deep GA: truncation selection, mutation, the elite carried over.
+    #[default]
+    Ga,
+    /// Random search, the baseline of Such et al. (Uber's `rs_atari_config.json`):
+    /// every generation is N fresh initial individuals; the elite is chosen by
+    /// validation as in the GA, the previous elite among the candidates.
+    RandomSearch,
+}
+
+impl Algorithm {
+    /// `ga` or `random_search`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Algorithm::Ga => "ga",
+            Algorithm::RandomSearch => "random_search",
+        }
+    }
+}
+
 /// Deep GA settings (Such et al. 2017).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GaConfig {
+    /// `ga` (the deep GA, default) or `random_search`.
+    #[serde(default)]
+    pub algorithm: Algorithm,
     /// Population size N.
     pub population: usize,
     /// Truncation T: children's parents are drawn uniformly from the top T.
@@ -278,6 +304,12 @@ impl Config {
         }
         if !(n.recurrent_init_std.is_finite() && n.recurrent_init_std >= 0.0) {
             return Err("net.recurrent_init_std must be a non-negative number".into());
+        }
+        if !(0.0..1.0).contains(&n.recurrent_dropout) {
+            return Err(format!(
+                "net.recurrent_dropout = {} must be in [0, 1) (0 turns it off)",
+                n.recurrent_dropout
+            ));
         }
         match &self.env {
             EnvConfig::Atari(a) => {

@@ -40,8 +40,8 @@ pub trait Environment: Send {
     fn reset(&mut self, seed: u64, obs: &mut [f32]) -> Result<(), EnvError>;
     /// Plays one agent step.
     fn step(&mut self, action: usize, obs: &mut [f32]) -> Result<Step, EnvError>;
-    /// Emulator frames used since the start of the episode, reset included
-    /// (these count against the GA's frame budget).
+    /// Frames of the agent steps played since the reset (the reset's own frames, such as
+    /// Atari's no-ops, excluded); these count against the GA's frame budget.
     fn frames(&self) -> u64;
     /// The current screen in colour, `height x width x 3` bytes interleaved, for videos;
     /// `None` if the environment cannot render. Allocates: not for the hot loop.

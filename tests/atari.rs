@@ -73,13 +73,15 @@ fn an_agent_step_is_four_frames_and_the_cap_ends_at_exactly_20000() {
     let mut e = env("montezuma_revenge", AtariSettings::default());
     let mut obs = vec![0f32; e.obs_len()];
     e.reset(5, &mut obs).unwrap();
-    let reset_frames = e.frames();
+    // The reset's frames are played but not counted (the budget counts agent steps).
+    let reset_frames = e.emulator_frames();
     assert!(reset_frames >= 1);
+    assert_eq!(e.frames(), 0);
     for _ in 0..10 {
         e.step(0, &mut obs).unwrap();
     }
-    assert_eq!(e.frames() - reset_frames, 40);
-    assert_eq!(e.step_frames(), 40);
+    assert_eq!(e.emulator_frames() - reset_frames, 40);
+    assert_eq!((e.step_frames(), e.frames()), (40, 40));
     // NOOP never dies in Montezuma's Revenge: the episode ends by the cap.
     let mut steps = 10;
     loop {
@@ -90,7 +92,8 @@ fn an_agent_step_is_four_frames_and_the_cap_ends_at_exactly_20000() {
     }
     assert_eq!(e.step_frames(), 20_000);
     assert_eq!(steps, 5_000);
-    assert_eq!(e.frames(), reset_frames + 20_000);
+    assert_eq!(e.frames(), 20_000);
+    assert_eq!(e.emulator_frames(), reset_frames + 20_000);
 }
 
 /// Naive f64 reference: max-pool, bilinear with half-pixel centres, scale to 0..1.
@@ -214,12 +217,21 @@ fn fire_at_reset_only_where_the_game_needs_it() {
     let mut skiing = env("skiing", AtariSettings::default());
     assert!(breakout.fires_at_reset());
     assert!(!skiing.fires_at_reset());
-    // The FIRE step shows in the reset's frame count: no-ops plus one 4-frame step.
+    // The FIRE steps show in the reset's emulator frames: no-ops plus two 4-frame
+    // steps (action indices 1 and 2, as Uber's reset); none counts as an agent frame.
     for e in [&mut breakout, &mut skiing] {
-        let mut obs = vec![0f32; e.obs_len()];
-        e.reset(17, &mut obs).unwrap();
-        let fire = if e.fires_at_reset() { 4 } else { 0 };
-        assert_eq!(e.frames(), u64::from(e.last_noops()) + fire, "{}", e.game());
+        for seed in [17, 18, 19] {
+            let mut obs = vec![0f32; e.obs_len()];
+            e.reset(seed, &mut obs).unwrap();
+            let fire = if e.fires_at_reset() { 8 } else { 0 };
+            assert_eq!(
+                e.emulator_frames(),
+                u64::from(e.last_noops()) + fire,
+                "{}",
+                e.game()
+            );
+            assert_eq!(e.frames(), 0);
+        }
     }
 }
 

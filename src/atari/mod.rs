@@ -12,12 +12,15 @@
 //!    84 x 84 and scaled to 0..1;
 //! 4. the last 4 such frames are stacked, oldest first, zero-filled at reset.
 //!
-//! At reset the emulator is restored to the snapshot taken after the ROM's first reset,
-//! then 1..30 (uniform) single-frame no-ops are played, then one FIRE step for games
-//! whose second minimal action is FIRE. Losing a life does not end the episode; rewards
-//! are not clipped. The frame cap counts the frames of agent steps (after the reset), so
-//! a 20,000-frame cap is exactly 5,000 steps; `frames()` counts every emulator frame,
-//! reset included, for the GA's budget. Every buffer is allocated once, in `new`.
+//! At reset (Uber's `tf_atari.cpp`): the emulator is restored to the snapshot taken after
+//! the ROM's first reset, then 1..30 (uniform) single-frame no-ops are played, restarting
+//! the game if it ends during them; then, for games whose second minimal action is FIRE,
+//! one agent step with action index 1 and one with action index 2, restarting if the
+//! game ends after either. The reset's rewards are not counted. Losing a life does not
+//! end the episode; rewards are not clipped. The frame cap counts the frames of agent
+//! steps (after the reset), so a 20,000-frame cap is exactly 5,000 steps; `frames()`
+//! counts the same frames, the network-chosen ones, for the GA's budget (Uber's
+//! `TimestepsSoFar x 4`). Every buffer is allocated once, in `new`.
 pub mod ale;
 pub mod games;
 
@@ -227,7 +230,7 @@ impl AtariEnv {
         self.sticky_repeats
     }
 
-    /// Whether this game gets a FIRE step at reset.
+    /// Whether this game gets the FIRE steps (action indices 1 and 2) at reset.
     pub fn fires_at_reset(&self) -> bool {
         self.fire_reset
     }
@@ -319,37 +322,46 @@ impl Environment for AtariEnv {
     }
 
     fn reset(&mut self, seed: u64, obs: &mut [f32]) -> Result<(), EnvError> {
-        self.ale.restore_start().map_err(emu)?;
         self.rng = Xoshiro256PlusPlus::seed_from_u64(seed);
-        self.last_action = NOOP;
         self.frames = 0;
         self.step_frames = 0;
         self.stack.fill(0.0);
-        self.raw[0].fill(0);
-        self.raw[1].fill(0);
         self.noops = if self.settings.noop_max == 0 {
             0
         } else {
             self.rng.random_range(1..=self.settings.noop_max)
         };
-        let mut over = false;
-        for i in 0..self.noops {
-            self.frame(NOOP, i + 2 >= self.noops)?;
-            over = self.ale.game_over().map_err(emu)?;
-            if over {
-                break;
+        // Uber's `tf_atari.cpp` reset: a game that ends during the reset is reset again
+        // (the count of no-ops and FIRE steps goes on), so an episode always starts live.
+        // `since` counts the frames played since the last restart.
+        self.restart()?;
+        let mut since = 0u64;
+        for _ in 0..self.noops {
+            self.frame(NOOP, true)?;
+            since += 1;
+            if self.ale.game_over().map_err(emu)? {
+                self.restart()?;
+                since = 0;
             }
         }
-        if self.fire_reset && !over {
-            over = self.skip(FIRE)?.2;
+        if self.fire_reset {
+            for index in [1, 2] {
+                let (_, n, over) = self.skip(self.actions[index])?;
+                since += n;
+                if over {
+                    self.restart()?;
+                    since = 0;
+                }
+            }
         }
-        if self.noops < 2 && !self.fire_reset {
-            // Fewer than two frames played: capture the current screen as the newest.
+        if since == 0 {
+            // Nothing played since the restart: the current screen is the newest (the
+            // older one stays blank).
             self.cur = 1 - self.cur;
             let cur = self.cur;
             self.ale.screen_grayscale(&mut self.raw[cur]).map_err(emu)?;
         }
-        self.done = over;
+        self.done = false;
         self.observe(obs);
         Ok(())
     }
@@ -379,7 +391,7 @@ impl Environment for AtariEnv {
     }
 
     fn frames(&self) -> u64 {
-        self.frames
+        self.step_frames
     }
 
     fn render_rgb(&self, out: &mut Vec<u8>) -> Option<(usize, usize)> {
@@ -391,8 +403,22 @@ impl Environment for AtariEnv {
 }
 
 impl AtariEnv {
-    /// Frames of agent steps since the reset (what the frame cap counts).
+    /// Frames of agent steps since the reset (what the frame cap and the budget count).
     pub fn step_frames(&self) -> u64 {
         self.step_frames
+    }
+
+    /// Every emulator frame since the start of the episode, the reset's included.
+    pub fn emulator_frames(&self) -> u64 {
+        self.frames
+    }
+
+    /// Back to the snapshot taken after the ROM's first reset, with blank screens.
+    fn restart(&mut self) -> Result<(), EnvError> {
+        self.ale.restore_start().map_err(emu)?;
+        self.last_action = NOOP;
+        self.raw[0].fill(0);
+        self.raw[1].fill(0);
+        Ok(())
     }
 }

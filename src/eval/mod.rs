@@ -70,7 +70,8 @@ pub struct Batch {
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Episode {
     pub ret: f64,
-    /// Emulator frames, reset included.
+    /// Frames of the network-chosen agent steps (the reset's frames excluded): what the
+    /// frame budget counts.
     pub frames: u64,
     pub steps: u64,
 }

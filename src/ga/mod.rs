@@ -12,10 +12,14 @@
 //!    generation) play the validation episodes; the best mean becomes the elite (ties
 //!    keep the earlier candidate, so the previous elite wins a tie).
 //!
+//! With `ga.algorithm = "random_search"` every generation is N fresh initial
+//! individuals (`init` seeds `[INIT, g, i]`, so generation 0 equals the GA's), and the
+//! previous elite joins the validation as candidate index N (it is not trained again).
+//!
 //! The next parents are the elite plus the best T - 1 others. Ranking ties go to the
 //! lower index and NaN ranks last. Every seed is derived from the run seed and its
 //! coordinates ([`crate::seed`]), so the checkpoint's "RNG state" is the generation.
-use crate::config::Config;
+use crate::config::{Algorithm, Config};
 use crate::eval::{lockstep_chunks, Batch, Episode, Job, Phase};
 use crate::genome::{Genome, Recipe};
 use crate::seed::{derive, tags};
@@ -138,6 +142,10 @@ impl Ga {
         &self.state.config
     }
 
+    fn random_search(&self) -> bool {
+        self.config().ga.algorithm == Algorithm::RandomSearch
+    }
+
     /// Genomes of the current generation and how to build each from the parents.
     fn population(&self) -> (Vec<Genome>, Vec<Recipe>) {
         let cfg = self.config();
@@ -145,9 +153,11 @@ impl Ga {
         let parents = &self.state.parents;
         let mut genomes = Vec::with_capacity(n);
         let mut recipes = Vec::with_capacity(n);
-        if parents.is_empty() {
+        if parents.is_empty() || self.random_search() {
+            // Random search draws fresh seeds every generation; the GA at generation 0.
+            let gen = if self.random_search() { g } else { 0 };
             for i in 0..n {
-                let s0 = derive(seed, &[tags::INIT, 0, i as u64]);
+                let s0 = derive(seed, &[tags::INIT, gen, i as u64]);
                 genomes.push(Genome::new(s0));
                 recipes.push(Recipe::Init(s0));
             }
@@ -257,7 +267,7 @@ impl Ga {
     }
 
     fn trained_from(&self, results: Vec<Vec<Episode>>, frames: u64) -> Trained {
-        let (genomes, _) = self.population();
+        let (mut genomes, _) = self.population();
         let fitness: Vec<f64> = results
             .iter()
             .map(|eps| mean(&eps.iter().map(|e| e.ret).collect::<Vec<_>>()))
@@ -266,7 +276,13 @@ impl Ga {
         // The previous elite (individual 0) first, then the best of this generation.
         let want = self.config().ga.elite_candidates;
         let mut candidates: Vec<usize> = Vec::with_capacity(want);
-        if !self.state.parents.is_empty() {
+        if self.random_search() {
+            // The previous elite is not part of the generation: it joins as index N.
+            if let Some(e) = &self.state.elite {
+                candidates.push(genomes.len());
+                genomes.push(e.genome.clone());
+            }
+        } else if !self.state.parents.is_empty() {
             candidates.push(0);
         }
         for &i in &order {
@@ -312,7 +328,12 @@ impl Ga {
             validation_scores: scores[best].clone(),
         };
         // Parents of the next generation: the elite, then the best others.
-        let truncation = self.config().ga.truncation;
+        // (Random search has no parents: its "parents" hold the elite, for the cache.)
+        let truncation = if self.random_search() {
+            1
+        } else {
+            self.config().ga.truncation
+        };
         let mut parents = vec![elite_i];
         for &i in &t.order {
             if parents.len() >= truncation {

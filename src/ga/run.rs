@@ -63,15 +63,24 @@ fn json<T: serde::Serialize>(what: &'static str, v: &T, pretty: bool) -> Result<
     })
 }
 
-/// The folder name of a new run: `<task>-<arch>-<seed>-<time>`.
+/// The folder name of a new run: `<task>-<arch>-<seed>-<time>` (`<arch>-rs` for random
+/// search).
 pub fn run_name(cfg: &Config) -> String {
     format!(
         "{}-{}-{}-{}",
         cfg.env.name(),
-        cfg.net.tag(),
+        run_tag(cfg),
         cfg.seed,
         timestamp()
     )
+}
+
+/// The network's tag, with `-rs` for random search.
+pub fn run_tag(cfg: &Config) -> String {
+    match cfg.ga.algorithm {
+        crate::config::Algorithm::Ga => cfg.net.tag(),
+        crate::config::Algorithm::RandomSearch => format!("{}-rs", cfg.net.tag()),
+    }
 }
 
 /// Starts a new run in a fresh folder (`dir`, or a new one under `root`); returns it.
