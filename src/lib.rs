@@ -15,7 +15,8 @@
 //! - [`eval`] (the `Evaluator` trait, workers and lockstep play, scoring protocols,
 //!   GIFs and activation pictures);
 //! - [`ga`] (the algorithm as ask/tell, the checkpoint, the log schema, run folders);
-//! - [`report`] (tables, learning curves, statistics over run folders).
+//! - [`report`] (tables, learning curves, statistics over run folders);
+//! - [`study`] (plans of runs expanded into one results tree, run, tabulated, plotted).
 //!
 //! The `deepga` binary (`src/cli/`) is the only place that uses `anyhow`.
 pub mod atari;
@@ -29,3 +30,4 @@ pub mod output;
 pub mod rc;
 pub mod report;
 pub mod seed;
+pub mod study;

@@ -208,3 +208,86 @@ fn the_same_config_asks_the_same_batches() {
     };
     assert_eq!(run(), run());
 }
+
+/// Random search: every generation is N fresh `Init` individuals with seeds of its own;
+/// the previous elite is re-validated among the candidates and keeps the elite on a tie.
+#[test]
+fn random_search_draws_fresh_generations_and_keeps_the_elite_by_validation() {
+    let mut ga = Ga::new(GaState::new(config(&["ga.algorithm=\"random_search\""])));
+    let gen0 = ga.ask();
+    // Generation 0 is the GA's generation 0.
+    let ga0 = Ga::new(GaState::new(config(&[]))).ask();
+    assert_eq!(gen0.jobs, ga0.jobs);
+    let fitness = [1.0, 5.0, 2.0, 0.0, 3.0, 0.0, 0.0, 0.0];
+    assert!(ga.tell(play(&gen0, |i, _| fitness[i])).unwrap().is_none());
+    let val0 = ga.ask();
+    // No previous elite yet: the best three of the generation.
+    let inits: Vec<u64> = val0.pool.iter().map(|g| g.seeds[0]).collect();
+    let seed_of = |b: &Batch, i: usize| match b.jobs[i].recipe {
+        Recipe::Init(s) => s,
+        r => panic!("random search trains fresh individuals, got {r:?}"),
+    };
+    assert_eq!(
+        inits,
+        vec![seed_of(&gen0, 1), seed_of(&gen0, 4), seed_of(&gen0, 2)]
+    );
+    // Candidate 4 (index 1 of the pool) validates best.
+    let log = ga
+        .tell(play(&val0, |j, b| {
+            if candidate(b, j).seeds[0] == seed_of(&gen0, 4) {
+                9.0
+            } else {
+                1.0
+            }
+        }))
+        .unwrap()
+        .unwrap();
+    assert_eq!((log.generation, log.elite_individual), (0, 4));
+    let elite = ga.state().elite.clone().unwrap().genome;
+
+    let gen1 = ga.ask();
+    assert_eq!(gen1.jobs.len(), 8);
+    let s1: Vec<u64> = (0..8).map(|i| seed_of(&gen1, i)).collect();
+    let s0: Vec<u64> = (0..8).map(|i| seed_of(&gen0, i)).collect();
+    assert!(s1.iter().all(|s| !s0.contains(s)), "generations differ");
+    assert!(gen1.jobs.iter().all(|j| j.episode_seeds.len() == 1));
+    assert!(ga.tell(play(&gen1, |i, _| i as f64)).unwrap().is_none());
+    let val1 = ga.ask();
+    // The previous elite first (not trained again), then the best two fresh ones.
+    assert_eq!(val1.pool[0], elite);
+    assert_eq!(val1.pool.len(), 3);
+    assert_eq!(val1.pool[1].seeds, vec![s1[7]]);
+    assert_eq!(val1.pool[2].seeds, vec![s1[6]]);
+    assert!(val1.pool.iter().all(|g| g.mutations() == 0));
+    // A tie keeps the previous elite (the earlier candidate).
+    let log = ga.tell(play(&val1, |_, _| 2.0)).unwrap().unwrap();
+    assert_eq!(log.elite_individual, 8, "index N names the previous elite");
+    assert_eq!(ga.state().elite.as_ref().unwrap().genome, elite);
+    assert_eq!(ga.state().parents, vec![elite.clone()]);
+    // A better fresh candidate replaces it.
+    let gen2 = ga.ask();
+    ga.tell(play(&gen2, |i, _| i as f64)).unwrap();
+    let val2 = ga.ask();
+    let best = val2.pool[1].clone();
+    let log = ga
+        .tell(play(&val2, |j, b| {
+            if candidate(b, j) == &best {
+                7.0
+            } else {
+                1.0
+            }
+        }))
+        .unwrap()
+        .unwrap();
+    assert_eq!(log.elite_individual, 7);
+    assert_eq!(ga.state().elite.as_ref().unwrap().genome, best);
+    assert!(ga.finished());
+}
+
+#[test]
+fn unknown_algorithm_is_refused_with_the_valid_names() {
+    let e = Config::from_str_with(DEFAULT_CONFIG, "d", &["ga.algorithm=\"es\"".into()])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("random_search") && e.contains("ga"), "{e}");
+}

@@ -160,25 +160,26 @@ fn table_from_a_synthetic_tree() {
 
     let fb = &rep.rows[1];
     assert_eq!((fb.standard.runs, fb.standard.evaluated), (2, 2));
-    assert_eq!((fb.recurrent.runs, fb.recurrent.evaluated), (2, 1));
+    let fr = fb.variant("recurrent").unwrap();
+    assert_eq!((fr.side.runs, fr.side.evaluated), (2, 1));
     let sb = fb.standard.best.as_ref().unwrap();
-    let rb = fb.recurrent.best.as_ref().unwrap();
+    let rb = fr.side.best.as_ref().unwrap();
     assert_eq!(sb.seed, 2);
     let base_mean = scores(0.0).iter().sum::<f64>() / 30.0;
     assert!((sb.mean - (200.0 + base_mean)).abs() < 1e-9);
     assert!((rb.mean - (300.0 + base_mean)).abs() < 1e-9);
     let want_diff = 100.0 / (200.0 + base_mean) * 100.0;
-    assert!((fb.diff_percent.unwrap() - want_diff).abs() < 1e-9);
+    assert!((fr.diff_percent.unwrap() - want_diff).abs() < 1e-9);
     // Same spread, shifted by 100: far apart.
-    assert!(fb.welch_p.unwrap() < 1e-20);
-    assert!(fb.mann_whitney_p.unwrap() < 1e-9);
+    assert!(fr.welch_p.unwrap() < 1e-20);
+    assert!(fr.mann_whitney_p.unwrap() < 1e-9);
     let c = report::compare(&sb.scores, &rb.scores);
-    assert_eq!(c.welch_p, fb.welch_p);
+    assert_eq!(c.welch_p, fr.welch_p);
     assert_eq!((c.n_a, c.n_b), (30, 30));
     assert_eq!(fb.published.unwrap().standard, 8640.0);
 
     let alien = &rep.rows[0];
-    assert!(alien.recurrent.best.is_none() && alien.diff_percent.is_none());
+    assert!(alien.variant("recurrent").is_none());
     let alien_line = rep.text.lines().find(|l| l.starts_with("Alien")).unwrap();
     assert!(alien_line.contains(" - "), "{alien_line}");
     assert!(
@@ -186,10 +187,8 @@ fn table_from_a_synthetic_tree() {
         "published column: {alien_line}"
     );
     let breakout = &rep.rows[2];
-    assert_eq!(
-        (breakout.recurrent.runs, breakout.recurrent.evaluated),
-        (1, 0)
-    );
+    let br = breakout.variant("recurrent").unwrap();
+    assert_eq!((br.side.runs, br.side.evaluated), (1, 0));
     assert!(breakout.published.is_none());
 
     let csv = fs::read_to_string(&rep.csv_path).unwrap();

@@ -1,6 +1,6 @@
 //! The commands, one file per family: [`train`] (train, resume), [`elite`] (play, eval,
-//! compare, viz, export, robustness, games), [`report`] (table, plot), [`rc`] (the RC
-//! Task's modular agents) and [`bench`].
+//! compare, viz, export, robustness, games), [`report`] (table, plot), `study` (in
+//! [`train`]), [`rc`] (the RC Task's modular agents) and [`bench`].
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 use deepga::eval::score::{Protocol, DEFAULT_EVAL_SEED};
@@ -128,6 +128,15 @@ pub enum Cmd {
         #[arg(long)]
         stop_after: Option<u64>,
     },
+    /// Run a plan of runs (games x variants x seeds) into one results tree: finished runs
+    /// are skipped, interrupted ones resumed; ends with `table` and `plot`.
+    Study {
+        /// The plan, e.g. configs/chapter7/study.toml.
+        plan: PathBuf,
+        /// Hide progress bars.
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Continue a run from its checkpoint.
     Resume {
         run_dir: PathBuf,
@@ -252,6 +261,7 @@ pub fn run() -> Result<ExitCode> {
             quiet,
             stop_after,
         } => train::train(config, overrides, &out, run_dir, seed, quiet, stop_after)?,
+        Cmd::Study { plan, quiet } => train::study(&plan, quiet)?,
         Cmd::Resume {
             run_dir,
             quiet,

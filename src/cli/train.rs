@@ -1,4 +1,4 @@
-//! `deepga train` and `deepga resume`.
+//! `deepga train`, `deepga resume` and `deepga study`.
 use anyhow::{Context, Result};
 use deepga::config::{Config, DEFAULT_CONFIG};
 use deepga::ga::run::RunOptions;
@@ -33,6 +33,42 @@ pub fn resume(run_dir: &Path, quiet: bool, stop_after: Option<u64>) -> Result<()
     install_ctrlc();
     deepga::ga::run::resume(run_dir, &RunOptions { quiet, stop_after })
         .with_context(|| format!("resuming {}", run_dir.display()))
+}
+
+/// Runs a study plan one run after another, then prints its table.
+pub fn study(plan_path: &Path, quiet: bool) -> Result<()> {
+    let plan = deepga::study::load_plan(plan_path)?;
+    install_ctrlc();
+    let opts = RunOptions {
+        quiet,
+        stop_after: None,
+    };
+    let rep = deepga::study::run_study(&plan, plan_path, &opts, |i, n, run, act| {
+        println!(
+            "study [{}/{n}] {} {} seed {}: {} ({})",
+            i + 1,
+            run.game,
+            run.variant,
+            run.seed,
+            act.label(),
+            run.dir.display()
+        );
+    })?;
+    if rep.stopped {
+        println!(
+            "study stopped after {} runs: run the same command to continue",
+            rep.runs.len()
+        );
+        return Ok(());
+    }
+    if let Some(t) = &rep.table {
+        print!("{}", t.text);
+        println!("wrote {} and {}", t.csv_path.display(), t.md_path.display());
+    }
+    for p in &rep.charts {
+        println!("wrote {}", p.display());
+    }
+    Ok(())
 }
 
 /// Ctrl-C stops after the current generation's checkpoint; a second one exits at once.

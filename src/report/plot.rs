@@ -22,7 +22,7 @@ use std::path::Path;
 
 use plotters::prelude::*;
 
-use super::runs::{display_game, RunRecord};
+use super::runs::{display_game, variant_order, RunRecord, STANDARD};
 use super::stats::{bootstrap_median_ci, median};
 use super::table::{row_key, RowKey};
 use super::{write_new, ReportError};
@@ -59,8 +59,8 @@ impl Default for CurveOptions {
 /// One side's summarised curve.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SideCurve {
-    /// `"standard"` or `"recurrent"`.
-    pub label: &'static str,
+    /// The variant ([`RunRecord::variant`]): `standard`, `recurrent`, `released`, ...
+    pub label: String,
     /// Runs contributing.
     pub runs: usize,
     /// Grid frame counts.
@@ -82,7 +82,8 @@ pub struct Chart {
     pub game: String,
     /// Network size.
     pub arch: String,
-    /// The standard side first, then the recurrent one (either may be missing).
+    /// The standard side first, then the other variants in [`variant_order`] (any may
+    /// be missing).
     pub sides: Vec<SideCurve>,
 }
 
@@ -123,7 +124,7 @@ pub fn common_grid(curves: &[&[(u64, f64)]], points: usize) -> Vec<u64> {
 
 /// Summarises one side's runs; `None` when none has a non-empty curve.
 pub fn side_curve(
-    label: &'static str,
+    label: &str,
     runs: &[&RunRecord],
     opts: &CurveOptions,
     seed: u64,
@@ -162,7 +163,7 @@ pub fn side_curve(
         .flat_map(|c| c.iter().map(|p| p.1))
         .reduce(f64::max);
     Ok(Some(SideCurve {
-        label,
+        label: label.to_string(),
         runs: curves.len(),
         frames,
         median: med,
@@ -184,15 +185,27 @@ pub fn build_charts(
     let mut charts = Vec::new();
     for (ci, (_, game, _, arch)) in keys.into_iter().enumerate() {
         let mut sides = Vec::new();
-        for (si, (label, recurrent)) in [("standard", false), ("recurrent", true)]
-            .into_iter()
-            .enumerate()
-        {
+        let mut labels: Vec<&str> = runs
+            .iter()
+            .filter(|r| r.game == game && r.arch == arch)
+            .map(|r| r.variant())
+            .collect();
+        labels.push(STANDARD);
+        labels.sort_by_key(|v| variant_order(v));
+        labels.dedup();
+        for label in labels {
             let group: Vec<&RunRecord> = runs
                 .iter()
-                .filter(|r| r.game == game && r.arch == arch && r.recurrent == recurrent)
+                .filter(|r| r.game == game && r.arch == arch && r.variant() == label)
                 .collect();
-            let side_seed = mix64(seed ^ mix64(((ci as u64) << 1) | si as u64));
+            // Seeds per (chart, side): standard 0 and recurrent 1 as before; others by
+            // their variant name.
+            let si = match label {
+                STANDARD => 0,
+                "recurrent" => 1,
+                v => 2 + (crate::seed::fnv1a(v.as_bytes()) >> 1),
+            };
+            let side_seed = mix64(seed ^ mix64(((ci as u64) << 1) | si));
             if let Some(s) = side_curve(label, &group, opts, side_seed)? {
                 sides.push(s);
             }
@@ -202,11 +215,20 @@ pub fn build_charts(
     Ok(charts)
 }
 
+/// Standard blue, recurrent red, then a fixed palette by variant order.
 fn side_colour(label: &str) -> RGBColor {
-    if label == "recurrent" {
-        RGBColor(214, 39, 40)
-    } else {
-        RGBColor(31, 119, 180)
+    const PALETTE: [RGBColor; 6] = [
+        RGBColor(31, 119, 180),
+        RGBColor(214, 39, 40),
+        RGBColor(44, 160, 44),
+        RGBColor(148, 103, 189),
+        RGBColor(255, 127, 14),
+        RGBColor(140, 86, 75),
+    ];
+    let grey = RGBColor(90, 90, 90);
+    match variant_order(label).0 {
+        6 => grey,
+        i => PALETTE.get(i).copied().unwrap_or(RGBColor(23, 190, 207)),
     }
 }
 
@@ -309,7 +331,7 @@ fn render(chart: &Chart, buf: &mut [u8], w: u32, h: u32) -> Result<(), String> {
         .map_err(|e| err(&e))?;
 
     for side in &chart.sides {
-        let colour = side_colour(side.label);
+        let colour = side_colour(&side.label);
         let mut band: Vec<(f64, f64)> = side
             .frames
             .iter()
@@ -330,7 +352,7 @@ fn render(chart: &Chart, buf: &mut [u8], w: u32, h: u32) -> Result<(), String> {
         .map_err(|e| err(&e))?;
     }
     for side in &chart.sides {
-        let colour = side_colour(side.label);
+        let colour = side_colour(&side.label);
         let line: Vec<(f64, f64)> = side
             .frames
             .iter()
@@ -339,7 +361,7 @@ fn render(chart: &Chart, buf: &mut [u8], w: u32, h: u32) -> Result<(), String> {
             .collect();
         ctx.draw_series(LineSeries::new(line, colour.stroke_width(2)))
             .map_err(|e| err(&e))?
-            .label(side.label)
+            .label(side.label.clone())
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
             });
@@ -404,7 +426,7 @@ mod tests {
             dir: format!("/r/{seed}").into(),
             game: "alien".into(),
             arch: "large".into(),
-            recurrent: false,
+            variant: "standard".into(),
             seed,
             curve: (1..=10).map(|i| (i * 100, k * i as f64)).collect(),
             eval: None,

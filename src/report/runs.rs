@@ -3,8 +3,9 @@
 //! A run folder is any directory below the results root that holds both `config.toml`
 //! and `log.csv` (folders inside a run folder are not searched). From it we read:
 //!
-//! - `config.toml`: `seed`, `[env] game`, `[net] arch` (`large` / `small`) and
-//!   `[net] recurrent`; other keys are ignored. The game is normalised to its snake_case
+//! - `config.toml`: `seed`, `[env] game`, `[net] arch` (`large` / `small`),
+//!   `[net] recurrent` (`false`, `true` or a variant name) and `[ga] algorithm`; other
+//!   keys are ignored. They give the run's variant ([`RunRecord::variant`]). The game is normalised to its snake_case
 //!   ROM id (`ALE/CrazyClimber-v5` and `CrazyClimberNoFrameskip-v4` -> `crazy_climber`).
 //! - `log.csv`: columns are found by header name; the learning curve is
 //!   `(frames, elite_validation_mean)` per generation. Rows whose elite score is not
@@ -44,8 +45,10 @@ pub struct RunRecord {
     pub game: String,
     /// Network size: `large` or `small`.
     pub arch: String,
-    /// Whether the network has the recurrent convolution layer.
-    pub recurrent: bool,
+    /// The run's variant: `standard` (no recurrent layer), `recurrent` (the thesis
+    /// text's layer), `released`, `iotas`, `iotas-linear`, `evolvable`, and
+    /// `random_search` (standard net) or `random_search-<variant>` for random search.
+    pub variant: String,
     /// The run's seed.
     pub seed: u64,
     /// `(cumulative frames, elite score)` per generation, frames non-decreasing.
@@ -55,14 +58,42 @@ pub struct RunRecord {
 }
 
 impl RunRecord {
-    /// `"recurrent"` or `"standard"`.
-    pub fn variant(&self) -> &'static str {
-        if self.recurrent {
-            "recurrent"
-        } else {
-            "standard"
-        }
+    /// The run's variant (see the field).
+    pub fn variant(&self) -> &str {
+        &self.variant
     }
+
+    /// Whether the run is the standard network trained by the GA.
+    pub fn is_standard(&self) -> bool {
+        self.variant == STANDARD
+    }
+}
+
+/// The variant of the standard network trained by the GA, which every other variant is
+/// compared with.
+pub const STANDARD: &str = "standard";
+
+/// The order variants are shown in: the GA's networks in the docs' order, then random
+/// search, then anything else alphabetically.
+pub fn variant_order(v: &str) -> (usize, String) {
+    const ORDER: [&str; 7] = [
+        STANDARD,
+        "recurrent",
+        "released",
+        "iotas",
+        "iotas-linear",
+        "evolvable",
+        "random_search",
+    ];
+    let i = ORDER
+        .iter()
+        .position(|o| *o == v)
+        .unwrap_or(if v.starts_with("random_search") {
+            ORDER.len()
+        } else {
+            ORDER.len() + 1
+        });
+    (i, v.to_string())
 }
 
 #[derive(Deserialize)]
@@ -70,6 +101,14 @@ struct RawConfig {
     seed: u64,
     env: RawEnv,
     net: RawNet,
+    #[serde(default)]
+    ga: Option<RawGa>,
+}
+
+#[derive(Deserialize)]
+struct RawGa {
+    #[serde(default)]
+    algorithm: Option<String>,
 }
 
 #[derive(Deserialize)]
@@ -100,7 +139,55 @@ impl RawEnv {
 #[derive(Deserialize)]
 struct RawNet {
     arch: String,
-    recurrent: bool,
+    #[serde(default)]
+    recurrent: RawRecurrent,
+}
+
+/// `[net] recurrent` as written: `false`, `true` or a variant name.
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum RawRecurrent {
+    Bool(bool),
+    Name(String),
+}
+
+impl Default for RawRecurrent {
+    fn default() -> Self {
+        RawRecurrent::Bool(false)
+    }
+}
+
+impl RawRecurrent {
+    /// The variant name of the network (`None` for no recurrent layer, `thesis` for
+    /// `true`), as `nn::Recurrent::name` spells it.
+    fn name(&self) -> Option<&str> {
+        match self {
+            RawRecurrent::Bool(false) => None,
+            RawRecurrent::Bool(true) => Some("thesis"),
+            RawRecurrent::Name(n) if n == "none" || n == "false" => None,
+            RawRecurrent::Name(n) if n == "true" => Some("thesis"),
+            RawRecurrent::Name(n) => Some(n.as_str()),
+        }
+    }
+
+    /// The network's tag after the arch, as `NetConfig::tag` writes it into `eval.json`.
+    fn tag(&self, arch: &str) -> String {
+        match self.name() {
+            None => arch.to_string(),
+            Some("thesis") => format!("{arch}-rec"),
+            Some(v) => format!("{arch}-rec-{v}"),
+        }
+    }
+
+    /// The table's variant label of the network: `standard`, `recurrent` (thesis) or
+    /// the variant name.
+    fn label(&self) -> String {
+        match self.name() {
+            None => STANDARD.to_string(),
+            Some("thesis") => "recurrent".to_string(),
+            Some(v) => v.to_string(),
+        }
+    }
 }
 
 #[derive(Deserialize)]
@@ -218,11 +305,7 @@ pub fn load_run(dir: &Path) -> Result<RunRecord, ReportError> {
                 format!("game {:?} differs from config.toml's {:?}", e.game, game),
             ));
         }
-        let expected = if raw.net.recurrent {
-            format!("{}-rec", raw.net.arch)
-        } else {
-            raw.net.arch.clone()
-        };
+        let expected = raw.net.recurrent.tag(&raw.net.arch);
         if e.arch != expected {
             return Err(parse_err(
                 &eval_path,
@@ -240,11 +323,24 @@ pub fn load_run(dir: &Path) -> Result<RunRecord, ReportError> {
     } else {
         None
     };
+    let net = raw.net.recurrent.label();
+    let algorithm = raw.ga.and_then(|g| g.algorithm);
+    let variant = match algorithm.as_deref() {
+        None | Some("ga") => net,
+        Some("random_search") if net == STANDARD => "random_search".to_string(),
+        Some("random_search") => format!("random_search-{net}"),
+        Some(other) => {
+            return Err(parse_err(
+                &config_path,
+                format!("ga.algorithm = {other:?}: expected \"ga\" or \"random_search\""),
+            ))
+        }
+    };
     Ok(RunRecord {
         dir: dir.to_path_buf(),
         game,
         arch: raw.net.arch,
-        recurrent: raw.net.recurrent,
+        variant,
         seed: raw.seed,
         curve,
         eval,
@@ -416,12 +512,36 @@ mod tests {
         assert_eq!(runs.len(), 1);
         let r = &runs[0];
         assert_eq!(
-            (r.game.as_str(), r.arch.as_str(), r.recurrent, r.seed),
-            ("frostbite", "large", true, 3)
+            (r.game.as_str(), r.arch.as_str(), r.is_standard(), r.seed),
+            ("frostbite", "large", false, 3)
         );
         assert_eq!(r.curve, vec![(100, 1.5), (400, 3.0)]);
         assert_eq!(r.eval, None);
         assert_eq!(r.variant(), "recurrent");
+        // Variant names and random search.
+        let cases = [
+            ("recurrent = \"released\"\n", "", "released"),
+            ("recurrent = \"iotas-linear\"\n", "", "iotas-linear"),
+            (
+                "recurrent = false\n",
+                "[ga]\nalgorithm = \"random_search\"\n",
+                "random_search",
+            ),
+            ("", "[ga]\nalgorithm = \"ga\"\n", "standard"),
+            (
+                "recurrent = \"evolvable\"\n",
+                "[ga]\nalgorithm = \"random_search\"\n",
+                "random_search-evolvable",
+            ),
+        ];
+        for (i, (net, ga, want)) in cases.into_iter().enumerate() {
+            let cfg = format!(
+                "seed = 3\n[env]\ngame = \"frostbite\"\n[net]\narch = \"large\"\n{net}{ga}"
+            );
+            let dir = d.join(format!("v{i}"));
+            write_run(&dir, &cfg, &log);
+            assert_eq!(load_run(&dir).unwrap().variant(), want, "{cfg}");
+        }
     }
 
     #[test]

@@ -1,11 +1,15 @@
-//! Thesis Table 7.2: standard against recurrent elites, per game.
+//! Thesis Table 7.2: standard against recurrent elites, per game, generalised to any
+//! number of variants (the recurrent layers, random search).
 //!
 //! One row per (game, network size). Rows come in the thesis order ([`THESIS_GAMES`]),
-//! then any other games alphabetically; `large` before `small` within a game. For each
-//! side (standard, recurrent) the row holds the number of runs, how many of them have an
+//! then any other games alphabetically; `large` before `small` within a game. For the
+//! standard side and each variant present ([`RunRecord::variant`], in
+//! [`variant_order`]) the row holds the number of runs, how many of them have an
 //! `eval.json`, and the best run (highest `eval.json` mean; ties go to the first run by
-//! path). Between the two best runs' episode scores: the difference in percent of the
-//! standard mean ([`percent_difference`]), Welch's t-test p and the Mann–Whitney p.
+//! path). Between each variant's best run and the standard best run's episode scores:
+//! the difference in percent of the standard mean ([`percent_difference`]), Welch's
+//! t-test p and the Mann–Whitney p. The table's columns are the union of the rows'
+//! variants, so a row without a variant shows it as missing.
 //! A missing side shows `-` in the text and Markdown tables and an empty field in the
 //! CSV. The published columns ([`PUBLISHED`]) are attached to `large` rows only, since
 //! the thesis used the Large network.
@@ -19,7 +23,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
-use super::runs::{display_game, RunRecord};
+use super::runs::{display_game, variant_order, RunRecord};
 use super::stats::{mann_whitney_u, percent_difference, welch_t_test};
 use super::ReportError;
 
@@ -106,6 +110,21 @@ pub struct Side {
     pub best: Option<BestRun>,
 }
 
+/// One variant of a row, compared with the row's standard side.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Compared {
+    /// The variant ([`RunRecord::variant`]).
+    pub variant: String,
+    /// Its runs.
+    pub side: Side,
+    /// `(variant - std) / |std| * 100` of the best runs' means.
+    pub diff_percent: Option<f64>,
+    /// Welch's t-test p between the best runs' scores (needs 2 scores per side).
+    pub welch_p: Option<f64>,
+    /// Mann–Whitney p between the best runs' scores.
+    pub mann_whitney_p: Option<f64>,
+}
+
 /// One row of the table.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TableRow {
@@ -117,16 +136,28 @@ pub struct TableRow {
     pub protocol: Option<String>,
     /// Standard networks.
     pub standard: Side,
-    /// Recurrent networks.
-    pub recurrent: Side,
-    /// `(rec - std) / |std| * 100` of the best runs' means.
-    pub diff_percent: Option<f64>,
-    /// Welch's t-test p between the best runs' scores (needs 2 scores per side).
-    pub welch_p: Option<f64>,
-    /// Mann–Whitney p between the best runs' scores.
-    pub mann_whitney_p: Option<f64>,
+    /// Every other variant of the row, in [`variant_order`].
+    pub variants: Vec<Compared>,
     /// The thesis' numbers (with `published = true`, `large` rows of thesis games).
     pub published: Option<PublishedRow>,
+}
+
+impl TableRow {
+    /// The comparison of variant `name`, if the row has runs of it.
+    pub fn variant(&self, name: &str) -> Option<&Compared> {
+        self.variants.iter().find(|c| c.variant == name)
+    }
+}
+
+/// The variants of any row, in [`variant_order`]: the table's columns.
+pub fn table_variants(rows: &[TableRow]) -> Vec<String> {
+    let mut v: Vec<String> = rows
+        .iter()
+        .flat_map(|r| r.variants.iter().map(|c| c.variant.clone()))
+        .collect();
+    v.sort_by_key(|x| variant_order(x));
+    v.dedup();
+    v
 }
 
 /// Sort key of a (game, network size) row: thesis games in thesis order, then other
@@ -193,20 +224,43 @@ pub fn build_rows(runs: &[RunRecord], with_published: bool) -> Result<Vec<TableR
                 protocols: protocols.join(", "),
             });
         }
-        let std_runs: Vec<&RunRecord> = group.iter().copied().filter(|r| !r.recurrent).collect();
-        let rec_runs: Vec<&RunRecord> = group.iter().copied().filter(|r| r.recurrent).collect();
+        let std_runs: Vec<&RunRecord> = group.iter().copied().filter(|r| r.is_standard()).collect();
         let standard = side_of(&std_runs);
-        let recurrent = side_of(&rec_runs);
-        let (mut diff, mut welch, mut mw) = (None, None, None);
-        if let (Some(s), Some(r)) = (&standard.best, &recurrent.best) {
-            diff = Some(percent_difference(s.mean, r.mean));
-            welch = welch_t_test(&s.scores, &r.scores)
-                .ok()
-                .map(|t| t.p_two_sided);
-            mw = mann_whitney_u(&s.scores, &r.scores)
-                .ok()
-                .map(|m| m.p_two_sided);
-        }
+        let mut names: Vec<&str> = group
+            .iter()
+            .filter(|r| !r.is_standard())
+            .map(|r| r.variant())
+            .collect();
+        names.sort_by_key(|v| variant_order(v));
+        names.dedup();
+        let variants = names
+            .into_iter()
+            .map(|name| {
+                let runs: Vec<&RunRecord> = group
+                    .iter()
+                    .copied()
+                    .filter(|r| r.variant() == name)
+                    .collect();
+                let side = side_of(&runs);
+                let (mut diff, mut welch, mut mw) = (None, None, None);
+                if let (Some(s), Some(r)) = (&standard.best, &side.best) {
+                    diff = Some(percent_difference(s.mean, r.mean));
+                    welch = welch_t_test(&s.scores, &r.scores)
+                        .ok()
+                        .map(|t| t.p_two_sided);
+                    mw = mann_whitney_u(&s.scores, &r.scores)
+                        .ok()
+                        .map(|m| m.p_two_sided);
+                }
+                Compared {
+                    variant: name.to_string(),
+                    side,
+                    diff_percent: diff,
+                    welch_p: welch,
+                    mann_whitney_p: mw,
+                }
+            })
+            .collect();
         let published = if with_published && arch == "large" {
             published_row(&game).copied()
         } else {
@@ -217,10 +271,7 @@ pub fn build_rows(runs: &[RunRecord], with_published: bool) -> Result<Vec<TableR
             game,
             arch,
             standard,
-            recurrent,
-            diff_percent: diff,
-            welch_p: welch,
-            mann_whitney_p: mw,
+            variants,
             published,
         });
     }
@@ -264,8 +315,9 @@ fn fmt_runs(s: &Side) -> String {
 
 const DASH: &str = "-";
 
-/// The cells of a row as people read them (`-` when missing).
-fn display_cells(row: &TableRow, with_published: bool) -> Vec<String> {
+/// The cells of a row as people read them (`-` when missing), with the columns of
+/// `variants`.
+fn display_cells(row: &TableRow, variants: &[String], with_published: bool) -> Vec<String> {
     let opt = |v: Option<String>| v.unwrap_or_else(|| DASH.to_string());
     let mean = |s: &Side| opt(s.best.as_ref().map(|b| format!("{:.1}", b.mean)));
     let mut cells = vec![
@@ -274,12 +326,23 @@ fn display_cells(row: &TableRow, with_published: bool) -> Vec<String> {
         opt(row.protocol.clone()),
         fmt_runs(&row.standard),
         mean(&row.standard),
-        fmt_runs(&row.recurrent),
-        mean(&row.recurrent),
-        opt(row.diff_percent.map(fmt_diff)),
-        opt(row.welch_p.map(fmt_p)),
-        opt(row.mann_whitney_p.map(fmt_p)),
     ];
+    for v in variants {
+        match row.variant(v) {
+            Some(c) => cells.extend([
+                fmt_runs(&c.side),
+                mean(&c.side),
+                opt(c.diff_percent.map(fmt_diff)),
+                opt(c.welch_p.map(fmt_p)),
+                opt(c.mann_whitney_p.map(fmt_p)),
+            ]),
+            None => cells.extend(
+                ["0".to_string()]
+                    .into_iter()
+                    .chain(std::iter::repeat_n(DASH.to_string(), 4)),
+            ),
+        }
+    }
     if with_published {
         match &row.published {
             Some(p) => cells.extend([
@@ -298,21 +361,21 @@ fn display_cells(row: &TableRow, with_published: bool) -> Vec<String> {
     cells
 }
 
-fn display_header(with_published: bool) -> Vec<&'static str> {
-    let mut h = vec![
-        "game",
-        "net",
-        "protocol",
-        "std runs",
-        "standard",
-        "rec runs",
-        "recurrent",
-        "diff %",
-        "Welch p",
-        "M-W p",
-    ];
+fn display_header(variants: &[String], with_published: bool) -> Vec<String> {
+    let mut h: Vec<String> = ["game", "net", "protocol", "std runs", "standard"]
+        .map(String::from)
+        .to_vec();
+    for v in variants {
+        h.extend([
+            format!("{v} runs"),
+            v.clone(),
+            "diff %".into(),
+            "Welch p".into(),
+            "M-W p".into(),
+        ]);
+    }
     if with_published {
-        h.extend(["pub standard", "pub recurrent", "pub diff %", "pub p"]);
+        h.extend(["pub standard", "pub recurrent", "pub diff %", "pub p"].map(String::from));
     }
     h
 }
@@ -320,10 +383,11 @@ fn display_header(with_published: bool) -> Vec<&'static str> {
 /// The table as aligned plain text (first column left-aligned, others right-aligned).
 /// `runs` shows `evaluated/total` when some runs have no `eval.json`.
 pub fn render_text(rows: &[TableRow], with_published: bool) -> String {
-    let header = display_header(with_published);
+    let variants = table_variants(rows);
+    let header = display_header(&variants, with_published);
     let body: Vec<Vec<String>> = rows
         .iter()
-        .map(|r| display_cells(r, with_published))
+        .map(|r| display_cells(r, &variants, with_published))
         .collect();
     let mut widths: Vec<usize> = header.iter().map(|h| h.len()).collect();
     for cells in &body {
@@ -347,7 +411,7 @@ pub fn render_text(rows: &[TableRow], with_published: bool) -> String {
             .collect();
         let _ = writeln!(out, "{}", parts.join("  ").trim_end());
     };
-    line(&mut out, header.iter().map(|h| h.to_string()).collect());
+    line(&mut out, header.clone());
     let total: usize = widths.iter().sum::<usize>() + 2 * (widths.len() - 1);
     let _ = writeln!(out, "{}", "-".repeat(total));
     for cells in body {
@@ -358,7 +422,8 @@ pub fn render_text(rows: &[TableRow], with_published: bool) -> String {
 
 /// The table as GitHub Markdown.
 pub fn render_markdown(rows: &[TableRow], with_published: bool) -> String {
-    let header = display_header(with_published);
+    let variants = table_variants(rows);
+    let header = display_header(&variants, with_published);
     let mut out = String::new();
     let _ = writeln!(out, "| {} |", header.join(" | "));
     let _ = writeln!(
@@ -371,49 +436,70 @@ pub fn render_markdown(rows: &[TableRow], with_published: bool) -> String {
             .collect::<String>()
     );
     for r in rows {
-        let _ = writeln!(out, "| {} |", display_cells(r, with_published).join(" | "));
+        let _ = writeln!(
+            out,
+            "| {} |",
+            display_cells(r, &variants, with_published).join(" | ")
+        );
     }
     out
 }
 
 /// The table as CSV: full-precision numbers, empty fields where a value is missing,
-/// the best runs' folders in the last columns.
+/// the best runs' folders in the last columns. Per variant `v` of the table:
+/// `v_runs`, `v_evaluated`, `v_mean`, `v_diff_percent`, `v_welch_p`,
+/// `v_mann_whitney_p` (against the standard side).
 pub fn render_csv(rows: &[TableRow], with_published: bool) -> String {
     let num = |v: Option<f64>| v.map(|x| x.to_string()).unwrap_or_default();
-    let mut header = vec![
+    let variants = table_variants(rows);
+    let mut header: Vec<String> = [
         "game",
         "net",
         "protocol",
         "standard_runs",
         "standard_evaluated",
         "standard_mean",
-        "recurrent_runs",
-        "recurrent_evaluated",
-        "recurrent_mean",
-        "diff_percent",
-        "welch_p",
-        "mann_whitney_p",
-    ];
-    if with_published {
-        header.extend([
-            "published_standard",
-            "published_recurrent",
-            "published_diff_percent",
-            "published_p",
-            "published_p_is_upper_bound",
-        ]);
+    ]
+    .map(String::from)
+    .to_vec();
+    for v in &variants {
+        for col in [
+            "runs",
+            "evaluated",
+            "mean",
+            "diff_percent",
+            "welch_p",
+            "mann_whitney_p",
+        ] {
+            header.push(csv_field(&format!("{v}_{col}")));
+        }
     }
-    header.extend(["standard_best_dir", "recurrent_best_dir"]);
+    if with_published {
+        header.extend(
+            [
+                "published_standard",
+                "published_recurrent",
+                "published_diff_percent",
+                "published_p",
+                "published_p_is_upper_bound",
+            ]
+            .map(String::from),
+        );
+    }
+    header.push("standard_best_dir".into());
+    for v in &variants {
+        header.push(csv_field(&format!("{v}_best_dir")));
+    }
     let mut out = header.join(",");
     out.push('\n');
+    let best_mean = |s: &Side| num(s.best.as_ref().map(|b| b.mean));
+    let best_dir = |s: &Side| {
+        s.best
+            .as_ref()
+            .map(|b| csv_field(&b.dir.display().to_string()))
+            .unwrap_or_default()
+    };
     for r in rows {
-        let best_mean = |s: &Side| num(s.best.as_ref().map(|b| b.mean));
-        let best_dir = |s: &Side| {
-            s.best
-                .as_ref()
-                .map(|b| csv_field(&b.dir.display().to_string()))
-                .unwrap_or_default()
-        };
         let mut f = vec![
             r.game.clone(),
             r.arch.clone(),
@@ -421,13 +507,24 @@ pub fn render_csv(rows: &[TableRow], with_published: bool) -> String {
             r.standard.runs.to_string(),
             r.standard.evaluated.to_string(),
             best_mean(&r.standard),
-            r.recurrent.runs.to_string(),
-            r.recurrent.evaluated.to_string(),
-            best_mean(&r.recurrent),
-            num(r.diff_percent),
-            num(r.welch_p),
-            num(r.mann_whitney_p),
         ];
+        for v in &variants {
+            match r.variant(v) {
+                Some(c) => f.extend([
+                    c.side.runs.to_string(),
+                    c.side.evaluated.to_string(),
+                    best_mean(&c.side),
+                    num(c.diff_percent),
+                    num(c.welch_p),
+                    num(c.mann_whitney_p),
+                ]),
+                None => f.extend(
+                    ["0".to_string(), "0".to_string()]
+                        .into_iter()
+                        .chain(std::iter::repeat_n(String::new(), 4)),
+                ),
+            }
+        }
         if with_published {
             match &r.published {
                 Some(p) => f.extend([
@@ -441,7 +538,9 @@ pub fn render_csv(rows: &[TableRow], with_published: bool) -> String {
             }
         }
         f.push(best_dir(&r.standard));
-        f.push(best_dir(&r.recurrent));
+        for v in &variants {
+            f.push(r.variant(v).map(|c| best_dir(&c.side)).unwrap_or_default());
+        }
         out.push_str(&f.join(","));
         out.push('\n');
     }
@@ -463,11 +562,20 @@ mod tests {
     use super::*;
 
     fn run(game: &str, rec: bool, seed: u64, scores: Option<Vec<f64>>) -> RunRecord {
+        run_v(
+            game,
+            if rec { "recurrent" } else { "standard" },
+            seed,
+            scores,
+        )
+    }
+
+    fn run_v(game: &str, variant: &str, seed: u64, scores: Option<Vec<f64>>) -> RunRecord {
         RunRecord {
-            dir: PathBuf::from(format!("/r/{game}/{rec}/{seed}")),
+            dir: PathBuf::from(format!("/r/{game}/{variant}/{seed}")),
             game: game.to_string(),
             arch: "large".to_string(),
-            recurrent: rec,
+            variant: variant.to_string(),
             seed,
             curve: vec![],
             eval: scores.map(|s| EvalScores {
@@ -511,9 +619,14 @@ mod tests {
         assert_eq!(alien.game, "alien");
         assert_eq!((alien.standard.runs, alien.standard.evaluated), (3, 2));
         assert_eq!(alien.standard.best.as_ref().unwrap().seed, 2);
-        assert_eq!(alien.diff_percent, Some(120.0));
+        assert_eq!(
+            alien.variant("recurrent").unwrap().diff_percent,
+            Some(120.0)
+        );
         let krull = &rows[0];
-        assert!(krull.standard.best.is_none() && krull.welch_p.is_none());
+        assert!(
+            krull.standard.best.is_none() && krull.variant("recurrent").unwrap().welch_p.is_none()
+        );
         let text = render_text(&rows, false);
         let krull_line = text.lines().find(|l| l.starts_with("Krull")).unwrap();
         assert!(krull_line.contains(" - "), "{krull_line}");
@@ -521,6 +634,46 @@ mod tests {
         assert!(
             md.contains("| Alien | large | thesis | 2/3 | 5.0 | 1 | 11.0 | +120.0 |"),
             "{md}"
+        );
+    }
+
+    #[test]
+    fn any_number_of_variants_each_against_the_standard() {
+        let runs = vec![
+            run_v("alien", "standard", 1, Some(vec![2.0, 3.0, 4.0])),
+            run_v("alien", "released", 1, Some(vec![4.0, 6.0, 8.0])),
+            run_v("alien", "random_search", 1, Some(vec![1.0, 1.5, 2.0])),
+            run_v("alien", "recurrent", 1, Some(vec![3.0, 3.0, 3.0])),
+            run_v("krull", "evolvable", 1, Some(vec![1.0, 2.0])),
+        ];
+        let rows = build_rows(&runs, false).unwrap();
+        assert_eq!(
+            table_variants(&rows),
+            ["recurrent", "released", "evolvable", "random_search"]
+        );
+        let alien = &rows[1];
+        let names: Vec<&str> = alien.variants.iter().map(|c| c.variant.as_str()).collect();
+        assert_eq!(names, ["recurrent", "released", "random_search"]);
+        assert_eq!(alien.variant("released").unwrap().diff_percent, Some(100.0));
+        assert_eq!(
+            alien.variant("random_search").unwrap().diff_percent,
+            Some(-50.0)
+        );
+        assert!(alien.variant("released").unwrap().welch_p.is_some());
+        assert!(alien.variant("evolvable").is_none());
+        let csv = render_csv(&rows, false);
+        let header = csv.lines().next().unwrap();
+        assert!(
+            header.contains("released_diff_percent,released_welch_p,released_mann_whitney_p"),
+            "{header}"
+        );
+        assert!(header.ends_with("random_search_best_dir"), "{header}");
+        let cols = header.split(',').count();
+        assert!(csv.lines().all(|l| l.split(',').count() == cols), "{csv}");
+        let text = render_text(&rows, false);
+        assert!(
+            text.lines().next().unwrap().contains("released runs"),
+            "{text}"
         );
     }
 
