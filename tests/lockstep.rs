@@ -26,11 +26,19 @@ fn alone_and_together(
 #[test]
 fn atari_episodes_in_lockstep_equal_episodes_alone() {
     let cfg = Config::from_str_with(DEFAULT_CONFIG, "d", &[]).unwrap();
-    for recurrent in [false, true] {
-        let net = NetConfig::new(Arch::Small, recurrent);
+    use deepga::nn::Recurrent;
+    for recurrent in [
+        Recurrent::None,
+        Recurrent::Thesis,
+        Recurrent::Released,
+        Recurrent::Evolvable,
+    ] {
+        let mut net = NetConfig::new(Arch::Small, recurrent);
+        // Recurrent dropout drawn from each episode's stream, often enough to matter.
+        net.recurrent_dropout = 0.3;
         let seeds: Vec<u64> = (0..5).collect();
         let (a, b) = alone_and_together(&cfg.env, &net, &seeds, 1_500, 3);
-        assert_eq!(a, b, "recurrent={recurrent}");
+        assert_eq!(a, b, "recurrent={recurrent:?}");
     }
 }
 
