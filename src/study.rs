@@ -58,14 +58,14 @@ pub enum StudyError {
         plan: PathBuf,
         game: String,
         variant: String,
-        source: ConfigError,
+        source: Box<ConfigError>,
     },
     #[error("{}: made by another config than the plan's (first difference: {line}); move the folder away or restore the plan", .dir.display())]
     Differs { dir: PathBuf, line: String },
     #[error("{}: exists but is not a run folder (no {CONFIG_FILE}); move it away", .0.display())]
     NotARun(PathBuf),
     #[error("{}: {source}", .dir.display())]
-    Run { dir: PathBuf, source: RunError },
+    Run { dir: PathBuf, source: Box<RunError> },
     #[error(transparent)]
     Report(#[from] ReportError),
     #[error("cannot clear the old report file {}: {source}", .path.display())]
@@ -210,7 +210,7 @@ pub fn expand(plan: &Plan, plan_path: &Path) -> Result<Vec<PlannedRun>, StudyErr
                     plan: plan_path.to_path_buf(),
                     game: game.clone(),
                     variant: v.name.clone(),
-                    source,
+                    source: Box::new(source),
                 };
                 let config = match &v.config {
                     Some(c) => {
@@ -264,7 +264,7 @@ pub fn action(run: &PlannedRun) -> Result<Action, StudyError> {
     }
     let state = load_state(&run.dir).map_err(|source| StudyError::Run {
         dir: run.dir.clone(),
-        source,
+        source: Box::new(source),
     })?;
     let (have, want) = (comparable(&state.config), comparable(&run.config));
     if have != want {
@@ -288,7 +288,7 @@ pub fn action(run: &PlannedRun) -> Result<Action, StudyError> {
 pub fn run_one(run: &PlannedRun, action: Action, opts: &RunOptions) -> Result<(), StudyError> {
     let wrap = |source| StudyError::Run {
         dir: run.dir.clone(),
-        source,
+        source: Box::new(source),
     };
     match action {
         Action::Skip => Ok(()),

@@ -258,10 +258,10 @@ fn kernels_give_the_same_bits_and_match_libtorch_conv2d() {
         let mut yv = vec![0f32; c * h * w];
         y.contiguous().copy_data(&mut yv, c * h * w);
         let scale = yv.iter().fold(0f32, |m, v| m.max(v.abs()));
-        for j in 0..c * h * w {
+        for (j, &want) in yv.iter().enumerate() {
             let (ch, p) = (j / (h * w), j % (h * w));
             let ours = portable[p * c + ch];
-            assert!((ours - yv[j]).abs() <= 1e-5 * scale, "{ours} vs {}", yv[j]);
+            assert!((ours - want).abs() <= 1e-5 * scale, "{ours} vs {want}");
         }
     }
     // The whole layer: every path the same bits.

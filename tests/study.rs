@@ -32,8 +32,8 @@ const SET: [&str; 12] = [
     "ga.lockstep=2",
 ];
 
-fn tmp() -> PathBuf {
-    let d = std::env::temp_dir().join(format!("deepga-study-{}", std::process::id()));
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("deepga-study-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
@@ -56,7 +56,7 @@ fn write_plan(dir: &Path) -> PathBuf {
 
 #[test]
 fn a_small_study_runs_skips_finished_runs_and_resumes_interrupted_ones() {
-    let dir = tmp();
+    let dir = tmp("small");
     let plan = write_plan(&dir);
     let results = dir.join("results");
     // One run interrupted before its first generation finished: its folder and config
@@ -145,7 +145,7 @@ fn a_small_study_runs_skips_finished_runs_and_resumes_interrupted_ones() {
 
 #[test]
 fn bad_plans_are_refused_with_the_problem_named() {
-    let dir = tmp().join("bad");
+    let dir = tmp("bad");
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("plan.toml");
     let p = path.display().to_string();

@@ -125,7 +125,7 @@ pub struct AtariEnv {
     /// Ring of STACK preprocessed frames; `head` is the slot of the newest.
     stack: Vec<f32>,
     head: usize,
-    frames: u64,
+    emu_frames: u64,
     step_frames: u64,
     noops: u32,
     done: bool,
@@ -192,7 +192,7 @@ impl AtariEnv {
             resizer: Resizer::new(h, w, OBS_SIDE, OBS_SIDE),
             stack: vec![0.0; STACK * OBS_SIDE * OBS_SIDE],
             head: 0,
-            frames: 0,
+            emu_frames: 0,
             step_frames: 0,
             noops: 0,
             done: true,
@@ -258,7 +258,7 @@ impl AtariEnv {
             self.sticky_repeats += 1;
         }
         let reward = self.ale.act(self.last_action).map_err(emu)?;
-        self.frames += 1;
+        self.emu_frames += 1;
         if capture {
             self.cur = 1 - self.cur;
             let cur = self.cur;
@@ -323,7 +323,7 @@ impl Environment for AtariEnv {
 
     fn reset(&mut self, seed: u64, obs: &mut [f32]) -> Result<(), EnvError> {
         self.rng = Xoshiro256PlusPlus::seed_from_u64(seed);
-        self.frames = 0;
+        self.emu_frames = 0;
         self.step_frames = 0;
         self.stack.fill(0.0);
         self.noops = if self.settings.noop_max == 0 {
@@ -410,7 +410,7 @@ impl AtariEnv {
 
     /// Every emulator frame since the start of the episode, the reset's included.
     pub fn emulator_frames(&self) -> u64 {
-        self.frames
+        self.emu_frames
     }
 
     /// Back to the snapshot taken after the ROM's first reset, with blank screens.

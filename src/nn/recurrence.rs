@@ -134,10 +134,10 @@ impl ConvKernel {
     pub fn best(c: usize) -> Self {
         #[cfg(target_arch = "x86_64")]
         {
-            if c % 16 == 0 && std::arch::is_x86_feature_detected!("avx512f") {
+            if c.is_multiple_of(16) && std::arch::is_x86_feature_detected!("avx512f") {
                 return ConvKernel::Avx512;
             }
-            if c % 8 == 0
+            if c.is_multiple_of(8)
                 && std::arch::is_x86_feature_detected!("avx2")
                 && std::arch::is_x86_feature_detected!("fma")
             {
@@ -154,12 +154,14 @@ impl ConvKernel {
             ConvKernel::Portable => true,
             #[cfg(target_arch = "x86_64")]
             ConvKernel::Avx2 => {
-                c % 8 == 0
+                c.is_multiple_of(8)
                     && std::arch::is_x86_feature_detected!("avx2")
                     && std::arch::is_x86_feature_detected!("fma")
             }
             #[cfg(target_arch = "x86_64")]
-            ConvKernel::Avx512 => c % 16 == 0 && std::arch::is_x86_feature_detected!("avx512f"),
+            ConvKernel::Avx512 => {
+                c.is_multiple_of(16) && std::arch::is_x86_feature_detected!("avx512f")
+            }
             #[cfg(not(target_arch = "x86_64"))]
             _ => false,
         }
@@ -188,11 +190,11 @@ pub fn conv3x3(
     match kernel {
         ConvKernel::Portable => conv3x3_portable(xp, wp, c, h, w, out),
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: `available` checked AVX2, FMA and `c % 8 == 0`; the slices' lengths
+        // SAFETY: `available` checked AVX2, FMA and `c.is_multiple_of(8)`; the slices' lengths
         // were checked above.
         ConvKernel::Avx2 => unsafe { kernels::conv3x3_avx2(xp, wp, c, h, w, out) },
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: `available` checked AVX-512F and `c % 16 == 0`; lengths as above.
+        // SAFETY: `available` checked AVX-512F and `c.is_multiple_of(16)`; lengths as above.
         ConvKernel::Avx512 => unsafe { kernels::conv3x3_avx512(xp, wp, c, h, w, out) },
         #[cfg(not(target_arch = "x86_64"))]
         _ => unreachable!("checked by available"),
