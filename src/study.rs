@@ -22,8 +22,9 @@
 //!
 //! A variant without `config` starts from the embedded default. Every run's config is
 //! that file with the plan's `set`, the variant's `set`, `env.game = <game>` and
-//! `seed = <seed>` applied, in that order. Its folder is
-//! `<results>/<game>/<variant>/seed-<seed>`, so the same command finds its runs again:
+//! `seed = <seed>` applied, in that order. Its folder is (the last part alone unique in
+//! the study, for anything that names a run by its folder's name)
+//! `<results>/<game>/<variant>/<game>-<variant>-seed-<seed>`, so the same command finds its runs again:
 //! a run whose `eval.json` exists is finished and skipped, a run folder without it is
 //! resumed ([`crate::ga::run::resume`]), a missing one is trained
 //! ([`crate::ga::run::train`]) — the functions `deepga train` and `deepga resume` use.
@@ -116,7 +117,7 @@ pub struct PlannedRun {
     pub game: String,
     pub variant: String,
     pub seed: u64,
-    /// `<results>/<game>/<variant>/seed-<seed>`.
+    /// `<results>/<game>/<variant>/<game>-<variant>-seed-<seed>`.
     pub dir: PathBuf,
     pub config: Config,
 }
@@ -228,7 +229,7 @@ pub fn expand(plan: &Plan, plan_path: &Path) -> Result<Vec<PlannedRun>, StudyErr
                         .results
                         .join(&rom)
                         .join(&v.name)
-                        .join(format!("seed-{seed}")),
+                        .join(format!("{rom}-{}-seed-{seed}", v.name)),
                     config,
                 });
             }

@@ -61,7 +61,7 @@ fn a_small_study_runs_skips_finished_runs_and_resumes_interrupted_ones() {
     let results = dir.join("results");
     // One run interrupted before its first generation finished: its folder and config
     // exist (as `deepga train` leaves them), nothing else.
-    let interrupted = results.join("breakout/released/seed-2");
+    let interrupted = results.join("breakout/released/breakout-released-seed-2");
     let mut args = vec!["train", "--quiet", "--stop-after", "0", "--seed", "2"];
     let mut sets: Vec<String> = SET.iter().map(|s| s.to_string()).collect();
     sets.push("net.recurrent=\"released\"".into());
@@ -87,19 +87,22 @@ fn a_small_study_runs_skips_finished_runs_and_resumes_interrupted_ones() {
     for game in ["frostbite", "breakout"] {
         for v in ["standard", "released", "rs"] {
             for s in [1, 2] {
-                let run = results.join(format!("{game}/{v}/seed-{s}"));
+                let run = results.join(format!("{game}/{v}/{game}-{v}-seed-{s}"));
                 assert!(run.join("eval.json").is_file(), "{}", run.display());
             }
         }
     }
     // The runs' configs are what the plan says.
-    let rs = std::fs::read_to_string(results.join("frostbite/rs/seed-2/config.toml")).unwrap();
+    let rs = std::fs::read_to_string(results.join("frostbite/rs/frostbite-rs-seed-2/config.toml"))
+        .unwrap();
     assert!(
         rs.contains("algorithm = \"random_search\"") && rs.contains("seed = 2"),
         "{rs}"
     );
-    let rel =
-        std::fs::read_to_string(results.join("breakout/released/seed-1/config.toml")).unwrap();
+    let rel = std::fs::read_to_string(
+        results.join("breakout/released/breakout-released-seed-1/config.toml"),
+    )
+    .unwrap();
     assert!(
         rel.contains("recurrent = \"released\"") && rel.contains("game = \"breakout\""),
         "{rel}"
@@ -118,7 +121,7 @@ fn a_small_study_runs_skips_finished_runs_and_resumes_interrupted_ones() {
 
     // The same command again: every run is finished, nothing is trained.
     let stamp = |p: &Path| std::fs::metadata(p).unwrap().modified().unwrap();
-    let eval = results.join("frostbite/standard/seed-1/eval.json");
+    let eval = results.join("frostbite/standard/frostbite-standard-seed-1/eval.json");
     let before = stamp(&eval);
     let (ok, text) = deepga(&["study", "--quiet", &p]);
     assert!(ok, "{text}");
@@ -130,14 +133,15 @@ fn a_small_study_runs_skips_finished_runs_and_resumes_interrupted_ones() {
     );
 
     // An unfinished folder made by another config than the plan's is refused, naming it.
-    let other = results.join("frostbite/standard/seed-1");
+    let other = results.join("frostbite/standard/frostbite-standard-seed-1");
     std::fs::remove_file(other.join("eval.json")).unwrap();
     let text = std::fs::read_to_string(&plan).unwrap();
     std::fs::write(&plan, text.replace("ga.population=4", "ga.population=5")).unwrap();
     let (ok, text) = deepga(&["study", "--quiet", &p]);
     assert!(!ok);
     assert!(
-        text.contains("frostbite/standard/seed-1") && text.contains("another config"),
+        text.contains("frostbite/standard/frostbite-standard-seed-1")
+            && text.contains("another config"),
         "{text}"
     );
     let _ = std::fs::remove_dir_all(&dir);
