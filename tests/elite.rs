@@ -3,7 +3,7 @@ use deepga::config::{EnvConfig, DEFAULT_CONFIG};
 use deepga::eval::score::{evaluate, EvalOptions};
 use deepga::genome::elite::{EliteFile, ELITE_FORMAT, ELITE_VERSION};
 use deepga::genome::{build_params, param_hash, Genome};
-use deepga::nn::{layout, Arch, IoShape, NetConfig, Network};
+use deepga::nn::{layout, Arch, IoShape, NetConfig, Network, Recurrent};
 use std::path::PathBuf;
 
 fn tempdir(tag: &str) -> PathBuf {
@@ -13,7 +13,7 @@ fn tempdir(tag: &str) -> PathBuf {
     d
 }
 
-fn make_elite(recurrent: bool) -> (EliteFile, Vec<f32>) {
+fn make_elite(recurrent: impl Into<Recurrent>) -> (EliteFile, Vec<f32>) {
     let cfg = deepga::config::Config::from_str_with(DEFAULT_CONFIG, "d", &[]).unwrap();
     let net = NetConfig::new(Arch::Small, recurrent);
     let io = IoShape {
@@ -94,6 +94,58 @@ fn exported_weights_reload_and_give_identical_outputs() {
         deepga::genome::export::export(&file, &p, &d.join("e")).is_err(),
         "never overwrites"
     );
+}
+
+/// Every recurrent variant exports, reloads to the same bits, documents its forward pass
+/// in the JSON, and draws its activation pictures.
+#[test]
+fn every_variant_exports_and_draws() {
+    let d = tempdir("variants");
+    for v in [
+        Recurrent::Released,
+        Recurrent::Iotas,
+        Recurrent::IotasLinear,
+        Recurrent::Evolvable,
+    ] {
+        let (file, p) = make_elite(v);
+        let (st, js) = deepga::genome::export::export(&file, &p, &d.join(v.name())).unwrap();
+        let q = deepga::genome::export::import(&st, &layout(&file.net, file.io)).unwrap();
+        assert_eq!(p, q);
+        let j: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&js).unwrap()).unwrap();
+        assert_eq!(j["format"], "deepga-export-v2");
+        assert_eq!(j["recurrent"], v.name());
+        assert_eq!(j["arch"], format!("small-rec-{}", v.name()));
+        let k = j["recurrent_iters"].as_u64().unwrap();
+        assert_eq!(k, if v == Recurrent::Evolvable { 21 } else { 20 });
+        let forward = j["forward"].to_string();
+        assert!(
+            forward.contains("conv(r)") && forward.contains(&format!("{k}")),
+            "{forward}"
+        );
+        assert_eq!(
+            j["recurrent_dropout"].is_null(),
+            v != Recurrent::Evolvable,
+            "{j}"
+        );
+        let tensors = j["tensors"].to_string();
+        assert!(tensors.contains("[16,16,3,3]"), "{tensors}");
+        let (env, _) =
+            deepga::eval::score::protocol_env(&file.env, deepga::eval::score::Protocol::Thesis);
+        let mut w = deepga::eval::Worker::for_elite(&file, &p, &env, 1, "elite").unwrap();
+        let pics = deepga::eval::media::activation_pictures(
+            &file,
+            &mut w,
+            1,
+            5,
+            &d.join(format!("viz-{}", v.name())),
+        )
+        .unwrap();
+        let maps = image::open(&pics[1]).unwrap();
+        // Rows: conv1 and p(0), p(1), p(5), p(10), p(K).
+        assert!(maps.height() >= 6 * 21 * 3, "{}", maps.height());
+    }
+    let _ = std::fs::remove_dir_all(&d);
 }
 
 #[test]

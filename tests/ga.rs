@@ -287,3 +287,50 @@ fn the_deep_ga_trains_on_the_pixel_rc_task() {
     assert!(scores.iter().all(|s| (0.0..=4.0).contains(s)));
     assert!(frames.iter().all(|&f| f > 0 && f <= 400), "{frames:?}");
 }
+
+/// Random search with the `evolvable` layer (its recurrent dropout drawn per episode):
+/// the same run on one thread one episode at a time and on two threads in lockstep, and
+/// a run stopped after two generations and resumed equals the uninterrupted one.
+#[test]
+fn random_search_with_evolvable_recurrence_is_reproducible_and_resumes_exactly() {
+    let opts = RunOptions {
+        quiet: true,
+        ..Default::default()
+    };
+    let with = |threads: usize, extra: &[&str]| {
+        let mut o = tiny(threads);
+        o.push("ga.algorithm=\"random_search\"".into());
+        o.push("net.recurrent=\"evolvable\"".into());
+        o.push("net.recurrent_dropout=0.3".into());
+        o.extend(extra.iter().map(|s| s.to_string()));
+        Config::from_str_with(DEFAULT_CONFIG, "d", &o).unwrap()
+    };
+    let (d1, d2, d3) = (tempdir("rs1"), tempdir("rs2"), tempdir("rs3"));
+    train(
+        with(1, &["ga.lockstep=1"]),
+        Path::new("."),
+        Some(&d1),
+        &opts,
+    )
+    .unwrap();
+    train(with(2, &[]), Path::new("."), Some(&d2), &opts).unwrap();
+    let (l1, l2) = (log_body(&d1), log_body(&d2));
+    assert_eq!(l1.len(), 5, "header + 4 generations");
+    assert_eq!(l1, l2);
+    assert_eq!(elite_seeds(&d1), elite_seeds(&d2));
+    assert_eq!(elite_seeds(&d1).len(), 1, "random search never mutates");
+    assert_eq!(eval_scores(&d1), eval_scores(&d2));
+    let stop = RunOptions {
+        quiet: true,
+        stop_after: Some(2),
+        ..Default::default()
+    };
+    train(with(2, &[]), Path::new("."), Some(&d3), &stop).unwrap();
+    assert!(!d3.join("eval.json").exists());
+    deepga::ga::run::resume(&d3, &opts).unwrap();
+    assert_eq!(log_body(&d3), l2);
+    assert_eq!(eval_scores(&d3), eval_scores(&d2));
+    for d in [d1, d2, d3] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
