@@ -186,7 +186,8 @@ pub struct GaConfig {
     /// Training episodes per individual (its fitness is their mean).
     #[serde(default = "d_train_eps")]
     pub training_episodes: usize,
-    /// Stop once this many emulator frames (training + validation) are spent.
+    /// Stop once this many frames of agent steps (training + validation; the reset's
+    /// frames not counted) are spent.
     pub frame_budget: u64,
     /// Stop after this many generations (0 = no cap).
     #[serde(default)]

@@ -225,6 +225,9 @@ pub fn evaluate(
     ))
 }
 
+/// The episode seed whose dropout stream every Robustness Test world uses.
+const ROBUSTNESS_DROPOUT_SEED: u64 = 0;
+
 /// A deep-GA network as a pixel policy for the RC Task's Robustness Test. The policy
 /// interface has no error path, so the first forward-pass error is kept in `failed`
 /// (shared by every copy of the policy) and [`elite_robustness`] returns it: a broken
@@ -251,6 +254,14 @@ impl NetPolicy {
 }
 
 impl crate::rc::pixel::PixelPolicy for NetPolicy {
+    /// Every world restarts the recurrent-dropout stream (`evolvable`) from the same
+    /// seed: the Robustness Test's worlds carry no seed of their own, and a world's
+    /// result must not depend on which copy of the policy (thread) played before.
+    fn reset(&mut self) {
+        self.net
+            .start_episode(0, crate::seed::dropout_seed(ROBUSTNESS_DROPOUT_SEED));
+    }
+
     fn act(&mut self, obs: &[f32]) -> usize {
         self.try_act(obs).unwrap_or_else(|e| {
             if let Ok(mut slot) = self.failed.lock() {

@@ -27,7 +27,7 @@ pub struct GaState {
     pub config: Config,
     /// Next generation to run.
     pub generation: u64,
-    /// Emulator frames spent so far (training + validation).
+    /// Frames of agent steps spent so far (training + validation), the budget's count.
     pub frames: u64,
     /// Parents of the next generation; `parents[0]` is the elite.
     pub parents: Vec<Genome>,

@@ -25,7 +25,7 @@ pub const COL_ELITE: &str = "elite_validation_mean";
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GenerationLog {
     pub generation: u64,
-    /// Cumulative emulator frames at the end of this generation.
+    /// Cumulative frames of agent steps (the budget's count) at the end of this generation.
     pub frames: u64,
     pub elite_validation_mean: f64,
     pub elite_individual: usize,
