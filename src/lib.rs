@@ -16,7 +16,8 @@
 //!   GIFs and activation pictures);
 //! - [`cluster`] (the same evaluation on the workers of a Redis cluster);
 //! - [`ga`] (the algorithm as ask/tell, the checkpoint, the log schema, run folders);
-//! - [`report`] (tables, learning curves, statistics over run folders).
+//! - [`report`] (tables, learning curves, statistics over run folders);
+//! - [`study`] (plans of runs expanded into one results tree, run, tabulated, plotted).
 //!
 //! The `deepga` binary (`src/cli/`) is the only place that uses `anyhow`.
 pub mod atari;
@@ -31,3 +32,4 @@ pub mod output;
 pub mod rc;
 pub mod report;
 pub mod seed;
+pub mod study;

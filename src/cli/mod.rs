@@ -1,6 +1,6 @@
 //! The commands, one file per family: [`train`] (train, resume), [`elite`] (play, eval,
-//! compare, viz, export, robustness, games), [`report`] (table, plot), [`rc`] (the RC
-//! Task's modular agents) and [`bench`].
+//! compare, viz, export, robustness, games), [`report`] (table, plot), `study` (in
+//! [`train`]), [`rc`] (the RC Task's modular agents) and [`bench`].
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 use deepga::eval::score::{Protocol, DEFAULT_EVAL_SEED};
@@ -129,6 +129,15 @@ pub enum Cmd {
         stop_after: Option<u64>,
         #[command(flatten)]
         cluster: train::ClusterArgs,
+    },
+    /// Run a plan of runs (games x variants x seeds) into one results tree: finished runs
+    /// are skipped, interrupted ones resumed; ends with `table` and `plot`.
+    Study {
+        /// The plan, e.g. configs/chapter7/study.toml.
+        plan: PathBuf,
+        /// Hide progress bars.
+        #[arg(long)]
+        quiet: bool,
     },
     /// Continue a run from its checkpoint.
     Resume {
@@ -282,6 +291,7 @@ pub fn run() -> Result<ExitCode> {
         } => train::train(
             config, overrides, &out, run_dir, seed, quiet, stop_after, &cluster,
         )?,
+        Cmd::Study { plan, quiet } => train::study(&plan, quiet)?,
         Cmd::Resume {
             run_dir,
             quiet,
