@@ -529,3 +529,55 @@ fn rediss_with_a_private_ca_carries_the_run() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(err.trim_end().lines().count(), 1, "{err}");
 }
+
+#[test]
+fn a_study_on_the_cluster_equals_the_local_study() {
+    let set = [
+        "ga.population=4",
+        "ga.truncation=2",
+        "ga.elite_candidates=2",
+        "ga.validation_episodes=2",
+        "ga.frame_budget=0",
+        "ga.max_generations=2",
+        "ga.final_eval_episodes=2",
+        "env.train_frame_cap=300",
+        "env.eval_frame_cap=300",
+    ];
+    let plan = |results: &Path| {
+        let set: Vec<String> = set.iter().map(|s| format!("{s:?}")).collect();
+        format!(
+            "results = {:?}\ngames = [\"frostbite\"]\nseeds = [1]\nset = [{}]\n\n\
+             [[variant]]\nname = \"standard\"\n\n\
+             [[variant]]\nname = \"rs\"\nset = [\"ga.algorithm=\\\"random_search\\\"\"]\n",
+            results.display().to_string(),
+            set.join(", ")
+        )
+    };
+    let study = |tag: &str, redis: Option<&RedisServer>| {
+        let dir = tempdir(tag);
+        let path = dir.join("plan.toml");
+        std::fs::write(&path, plan(&dir.join("results"))).unwrap();
+        let p = path.display().to_string();
+        let out = match redis {
+            None => Command::new(BIN).args(["study", "--quiet", &p]).output(),
+            Some(s) => command(s, &["study", "--quiet", &p, "--redis", &s.url()]).output(),
+        }
+        .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        dir.join("results/frostbite")
+    };
+    let local = study("study-local", None);
+    let server = RedisServer::start_with_user("deepga", &redis_support::random_password());
+    let _w = Procs(vec![worker(&server, "w1"), worker(&server, "w2")]);
+    let dist = study("study-dist", Some(&server));
+    for run in [
+        "standard/frostbite-standard-seed-1",
+        "rs/frostbite-rs-seed-1",
+    ] {
+        assert_eq!(outcome(&local.join(run)), outcome(&dist.join(run)), "{run}");
+    }
+}

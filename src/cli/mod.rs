@@ -138,6 +138,8 @@ pub enum Cmd {
         /// Hide progress bars.
         #[arg(long)]
         quiet: bool,
+        #[command(flatten)]
+        cluster: train::ClusterArgs,
     },
     /// Continue a run from its checkpoint.
     Resume {
@@ -291,7 +293,11 @@ pub fn run() -> Result<ExitCode> {
         } => train::train(
             config, overrides, &out, run_dir, seed, quiet, stop_after, &cluster,
         )?,
-        Cmd::Study { plan, quiet } => train::study(&plan, quiet)?,
+        Cmd::Study {
+            plan,
+            quiet,
+            cluster,
+        } => train::study(&plan, quiet, &cluster)?,
         Cmd::Resume {
             run_dir,
             quiet,

@@ -84,16 +84,16 @@ pub fn resume(
 }
 
 /// Runs a study plan one run after another, then prints its table.
-pub fn study(plan_path: &Path, quiet: bool) -> Result<()> {
+pub fn study(plan_path: &Path, quiet: bool, cluster: &ClusterArgs) -> Result<()> {
     let plan = deepga::study::load_plan(plan_path)?;
-    install_ctrlc();
-    // Local evaluation. The seam for a cluster: `RunOptions::cluster`, which
-    // `ga::run::train` / `resume` (called for each run by `study::run_one`) honour.
+    // Each run is evaluated locally, or on the cluster's workers with `--redis`
+    // (`ga::run::train` / `resume`, called for each run by `study::run_one`).
     let opts = RunOptions {
         quiet,
         stop_after: None,
-        cluster: None,
+        cluster: cluster.options()?,
     };
+    install_ctrlc();
     let rep = deepga::study::run_study(&plan, plan_path, &opts, |i, n, run, act| {
         println!(
             "study [{}/{n}] {} {} seed {}: {} ({})",
