@@ -116,6 +116,11 @@ pub const DEFAULT_CLAIM_TIMEOUT: Duration = Duration::from_secs(60);
 impl ClusterOptions {
     /// Options for `url`, the password and CA file taken from the environment.
     pub fn from_env(url: &str) -> Result<Self, ClusterError> {
+        if redacted(url) != url {
+            eprintln!(
+                "warning: the Redis URL holds a password, which `ps` shows to every user of this machine: put it in {PASSWORD_ENV} or {PASSWORD_FILE_ENV} instead"
+            );
+        }
         Ok(Self {
             url: url.to_string(),
             password: password_from_env()?,
