@@ -381,3 +381,22 @@ mod avx2 {
         _mm_cvtss_f32(s)
     }
 }
+
+/// `iters` rounds of 8 independent 8-lane fused multiply-add chains (the peak FMA rate
+/// of one core, for the bench's lower bound); returns a sum so the work is kept.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+pub unsafe fn fma_chains(iters: usize, a: f32, b: f32) -> f32 {
+    let mut acc = [[0f32; 8]; 8];
+    for _ in 0..iters {
+        for chain in acc.iter_mut() {
+            for v in chain.iter_mut() {
+                *v = v.mul_add(a, b);
+            }
+        }
+    }
+    acc.iter().flatten().sum()
+}

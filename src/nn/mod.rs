@@ -23,6 +23,25 @@ use tch::{Device, Kind, Tensor};
 
 pub mod dense;
 mod kernels;
+
+/// Multiply-adds per second of one core at its peak FMA rate (AVX2 + FMA, 8 lanes, 8
+/// independent chains), measured over `iters` rounds; `None` without AVX2 and FMA.
+pub fn peak_fma_rate(iters: usize) -> Option<f64> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            let t = std::time::Instant::now();
+            // SAFETY: AVX2 and FMA are present (checked just above).
+            let s = unsafe { kernels::fma_chains(iters, 0.999_999, 1e-7) };
+            let secs = t.elapsed().as_secs_f64();
+            std::hint::black_box(s);
+            return Some((iters * 64) as f64 / secs.max(1e-12));
+        }
+    }
+    let _ = iters;
+    None
+}
 pub mod layout;
 pub mod recurrence;
 

@@ -46,6 +46,7 @@ pub struct BenchOptions {
     pub cluster_only: bool,
 }
 
+mod bound;
 mod cluster;
 
 /// One row of the report.
@@ -381,7 +382,12 @@ fn components(opts: &BenchOptions, rows: &mut Vec<Row>) -> Result<Parts> {
 }
 
 /// Whole individuals against the batch-1 floor, and the 2-thread scaling.
-fn end_to_end_section(opts: &BenchOptions, parts: &Parts, rows: &mut Vec<Row>) -> Result<()> {
+/// Returns each network's measured end-to-end time per agent step (microseconds).
+fn end_to_end_section(
+    opts: &BenchOptions,
+    parts: &Parts,
+    rows: &mut Vec<Row>,
+) -> Result<Vec<(NetConfig, f64)>> {
     let Parts {
         cfgs,
         step,
@@ -464,7 +470,11 @@ fn end_to_end_section(opts: &BenchOptions, parts: &Parts, rows: &mut Vec<Row>) -
         note: format!("{:.2}x one thread", fps2 / fps1),
     });
 
-    Ok(())
+    Ok(cfgs
+        .iter()
+        .cloned()
+        .zip(e2e.iter().map(|fps| 4e6 / fps))
+        .collect())
 }
 
 /// Validation in lockstep against one episode at a time, with a bit-for-bit check.
@@ -541,7 +551,8 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<Row>> {
     let mut rows = Vec::new();
     if !opts.cluster_only {
         let parts = components(opts, &mut rows)?;
-        end_to_end_section(opts, &parts, &mut rows)?;
+        let measured = end_to_end_section(opts, &parts, &mut rows)?;
+        bound::section(&opts.game, opts.steps, &measured, &mut rows)?;
         lockstep_section(opts, &parts.cfgs, &mut rows)?;
         rc_section(opts, &mut rows)?;
     }
