@@ -118,3 +118,104 @@ fn robustness_and_picture_commands_run_on_the_shipped_genome() {
     assert!(!ok && again.contains("already exists"), "{again}");
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+#[test]
+fn chapter_4_evolve_resume_robustness_picture_experiment_and_compare_run_end_to_end() {
+    let cfg = "configs/rc_task/neat/exp1_hyperneat.toml";
+    let d = scratch("neat");
+    std::fs::create_dir_all(&d).unwrap();
+    let path = |s: &str| d.join(s).to_str().unwrap().to_string();
+    // Three generations in one go ...
+    let (ok, out) = deepga(&[
+        "rc",
+        "evolve",
+        cfg,
+        "--max-generations",
+        "3",
+        "--robustness-worlds",
+        "20",
+        "--seed",
+        "5",
+        "--out",
+        &path("whole"),
+    ]);
+    assert!(ok, "{out}");
+    assert!(out.contains("width 3: robustness"), "{out}");
+    // ... equal one, then two more after a resume.
+    let (ok, out) = deepga(&[
+        "rc",
+        "evolve",
+        cfg,
+        "--max-generations",
+        "1",
+        "--robustness-worlds",
+        "20",
+        "--seed",
+        "5",
+        "--out",
+        &path("part"),
+    ]);
+    assert!(ok, "{out}");
+    let c = std::fs::read_to_string(d.join("part/config.toml")).unwrap();
+    std::fs::write(
+        d.join("part/config.toml"),
+        c.replace("max_generations = 1", "max_generations = 3"),
+    )
+    .unwrap();
+    let (ok, out) = deepga(&["rc", "resume", &path("part"), "--robustness-worlds", "20"]);
+    assert!(ok, "{out}");
+    let h = |p: &str| std::fs::read_to_string(d.join(p).join("history.csv")).unwrap();
+    assert_eq!(h("whole"), h("part"));
+    assert_eq!(h("whole").lines().count(), 4);
+    // The champion file plays the Robustness Test at every width and draws a picture.
+    let best = path("whole/best_genome.json");
+    let (ok, out) = deepga(&["rc", "robustness", &best, "--worlds", "20"]);
+    assert!(
+        ok && out.contains("width 0:") && out.contains("width 3:"),
+        "{out}"
+    );
+    let (ok, out) = deepga(&["rc", "picture", &best, "--out", &path("p.png")]);
+    assert!(ok, "{out}");
+    let img = image::open(d.join("p.png")).unwrap();
+    assert!(img.width() > 2 * img.height(), "three panels side by side");
+    // Two experiments and their comparison.
+    for (name, seed) in [("ea", "1"), ("eb", "11")] {
+        let (ok, out) = deepga(&[
+            "rc",
+            "experiment",
+            cfg,
+            "--seeds",
+            "2",
+            "--seed",
+            seed,
+            "--max-generations",
+            "1",
+            "--robustness-worlds",
+            "10",
+            "--out",
+            &path(name),
+        ]);
+        assert!(ok, "{out}");
+        assert_eq!(
+            std::fs::read_to_string(d.join(name).join("runs.csv"))
+                .unwrap()
+                .lines()
+                .count(),
+            3
+        );
+    }
+    let (ok, out) = deepga(&["rc", "compare", &path("ea"), &path("eb")]);
+    assert!(
+        ok && out.contains("Welch") && out.contains("species created"),
+        "{out}"
+    );
+    // A world size out of range is one line naming the key and the range.
+    let (ok, err) = deepga(&["rc", "evolve", cfg, "--size", "21", "--out", &path("bad")]);
+    assert!(!ok);
+    assert!(
+        err.contains("world.size = 21") && err.contains("4..=20"),
+        "{err}"
+    );
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    let _ = std::fs::remove_dir_all(&d);
+}
