@@ -418,14 +418,14 @@ fn read_runs(dir: &Path) -> Result<Vec<Vec<f64>>> {
     let p = dir.join("runs.csv");
     let text = std::fs::read_to_string(&p)
         .with_context(|| format!("{}: not an experiment folder (no runs.csv)", dir.display()))?;
-    let mut cols = vec![Vec::new(); 5];
+    let mut cols = vec![Vec::new(); 6];
     for line in text.lines().skip(1) {
         let f: Vec<&str> = line.split(',').collect();
         if f.len() != 8 {
             bail!("{}: malformed row {line:?}", p.display());
         }
-        // added nodes, added links, species age, generations, species created
-        for (c, k) in [4, 5, 6, 2, 7].iter().enumerate() {
+        // added nodes, added links, species age, generations, species created, best fitness
+        for (c, k) in [4, 5, 6, 2, 7, 3].iter().enumerate() {
             cols[c].push(
                 f[*k]
                     .parse::<f64>()
@@ -469,6 +469,7 @@ pub fn cmd_compare(dirs: &[PathBuf], out: Option<PathBuf>) -> Result<()> {
         "species age",
         "generations",
         "species created",
+        "best fitness",
     ];
     let sets: Vec<Set> = dirs
         .iter()
@@ -490,21 +491,24 @@ pub fn cmd_compare(dirs: &[PathBuf], out: Option<PathBuf>) -> Result<()> {
         })
         .collect::<Result<_>>()?;
     let m = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
-    let mut md = String::from("| set | runs | added nodes | added links | species age | generations | species created |\n|---|---|---|---|---|---|---|\n");
+    let mut md = String::from("| set | runs | added nodes | added links | species age | generations | species created | best fitness |\n|---|---|---|---|---|---|---|---|\n");
     for (n, c, _) in &sets {
         md.push_str(&format!(
-            "| {n} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |\n",
+            "| {n} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |\n",
             c[0].len(),
             m(&c[0]),
             m(&c[1]),
             m(&c[2]),
             m(&c[3]),
-            m(&c[4])
+            m(&c[4]),
+            m(&c[5])
         ));
     }
     md.push_str("\nWelch's t-test p:\n\n| pair | ");
     md.push_str(&names.join(" | "));
-    md.push_str(" | robustness w0 | w1 | w2 | w3 |\n|---|---|---|---|---|---|---|---|---|---|\n");
+    md.push_str(
+        " | robustness w0 | w1 | w2 | w3 |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
     let p = |a: &[f64], b: &[f64]| match welch_t_test(a, b) {
         Ok(t) => format!("{:.4}", t.p_two_sided),
         Err(_) => "n/a".into(),
@@ -512,7 +516,7 @@ pub fn cmd_compare(dirs: &[PathBuf], out: Option<PathBuf>) -> Result<()> {
     for i in 0..sets.len() {
         for j in i + 1..sets.len() {
             let (a, b) = (&sets[i], &sets[j]);
-            let cols: Vec<String> = (0..5).map(|k| p(&a.1[k], &b.1[k])).collect();
+            let cols: Vec<String> = (0..6).map(|k| p(&a.1[k], &b.1[k])).collect();
             let rob: Vec<String> = (0..4).map(|w| p(&a.2[w], &b.2[w])).collect();
             md.push_str(&format!(
                 "| {} vs {} | {} | {} |\n",
