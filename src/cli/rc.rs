@@ -79,9 +79,10 @@ pub enum RcCommand {
     Experiment {
         /// Experiment config (TOML).
         config: PathBuf,
-        /// Number of seeds R.
+        /// Number of seeds R (required for the modular agents; a chapter-4 config's
+        /// default is its `repeats`).
         #[arg(long)]
-        seeds: usize,
+        seeds: Option<usize>,
         /// First seed (default: the config's `seed`).
         #[arg(long)]
         seed: Option<u64>,
@@ -209,7 +210,7 @@ pub fn run(cmd: RcCommand) -> Result<()> {
             overrides,
         } if super::rc_neat::is_neat_config(&config) => super::rc_neat::cmd_experiment(
             &config,
-            Some(seeds),
+            seeds,
             seed,
             out,
             overrides.size,
@@ -410,11 +411,14 @@ fn cmd_evolve(
 
 fn cmd_experiment(
     config: &Path,
-    seeds: usize,
+    seeds: Option<usize>,
     first: Option<u64>,
     out: Option<PathBuf>,
     overrides: Overrides,
 ) -> Result<()> {
+    let Some(seeds) = seeds else {
+        bail!("rc experiment needs --seeds R for this config (the number of seeds to run)");
+    };
     if seeds == 0 {
         bail!("--seeds 0 is out of range: expected >= 1");
     }
