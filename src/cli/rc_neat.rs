@@ -414,22 +414,33 @@ pub fn cmd_experiment(
     Ok(())
 }
 
+/// The data rows of `dir/name`, each split at commas and checked to have `fields`
+/// fields; `missing` says what the folder lacks when the file is not there.
+fn read_rows(dir: &Path, name: &str, fields: usize, missing: &str) -> Result<Vec<Vec<String>>> {
+    let p = dir.join(name);
+    let text =
+        std::fs::read_to_string(&p).with_context(|| format!("{}: {missing}", dir.display()))?;
+    text.lines()
+        .skip(1)
+        .map(|line| {
+            let f: Vec<String> = line.split(',').map(str::to_string).collect();
+            if f.len() != fields {
+                bail!("{}: malformed row {line:?}", p.display());
+            }
+            Ok(f)
+        })
+        .collect()
+}
+
 fn read_runs(dir: &Path) -> Result<Vec<Vec<f64>>> {
-    let p = dir.join("runs.csv");
-    let text = std::fs::read_to_string(&p)
-        .with_context(|| format!("{}: not an experiment folder (no runs.csv)", dir.display()))?;
     let mut cols = vec![Vec::new(); 6];
-    for line in text.lines().skip(1) {
-        let f: Vec<&str> = line.split(',').collect();
-        if f.len() != 8 {
-            bail!("{}: malformed row {line:?}", p.display());
-        }
+    for f in read_rows(dir, "runs.csv", 8, "not an experiment folder (no runs.csv)")? {
         // added nodes, added links, species age, generations, species created, best fitness
         for (c, k) in [4, 5, 6, 2, 7, 3].iter().enumerate() {
             cols[c].push(
                 f[*k]
                     .parse::<f64>()
-                    .with_context(|| format!("{}: {line:?}", p.display()))?,
+                    .with_context(|| format!("{}/runs.csv: {f:?}", dir.display()))?,
             );
         }
     }
@@ -437,15 +448,8 @@ fn read_runs(dir: &Path) -> Result<Vec<Vec<f64>>> {
 }
 
 fn read_robustness(dir: &Path) -> Result<Vec<Vec<f64>>> {
-    let p = dir.join("robustness.csv");
-    let text = std::fs::read_to_string(&p)
-        .with_context(|| format!("{}: no robustness.csv", dir.display()))?;
     let mut by_w = vec![Vec::new(); 4];
-    for line in text.lines().skip(1) {
-        let f: Vec<&str> = line.split(',').collect();
-        if f.len() != 4 {
-            bail!("{}: malformed row {line:?}", p.display());
-        }
+    for f in read_rows(dir, "robustness.csv", 4, "no robustness.csv")? {
         let w: usize = f[1].parse()?;
         if w < 4 {
             by_w[w].push(f[2].parse::<f64>()?);
