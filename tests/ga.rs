@@ -154,10 +154,23 @@ fn killed_with_sigkill_and_resumed_equals_uninterrupted() {
     std::thread::sleep(std::time::Duration::from_millis(700));
     let _ = child.kill();
     child.wait().unwrap();
+    // What a kill inside an atomic write leaves: the resume removes it.
+    std::fs::write(cut.join("elites/gen_00000.json.4000000000.7.tmp"), "{").unwrap();
+    std::fs::write(cut.join("checkpoint.json.4000000000.8.tmp"), "{").unwrap();
     let status = deepga(&["resume".into(), "--quiet".into(), cut.display().to_string()])
         .wait()
         .unwrap();
     assert!(status.success());
+    let names = |d: &Path| {
+        let mut v: Vec<String> = std::fs::read_dir(d)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        v.sort();
+        v
+    };
+    assert_eq!(names(&full), names(&cut), "the same files");
+    assert_eq!(names(&full.join("elites")), names(&cut.join("elites")));
 
     assert_eq!(log_body(&full), log_body(&cut));
     assert_eq!(elite_seeds(&full), elite_seeds(&cut));

@@ -285,6 +285,8 @@ pub fn cmd_resume(dir: &Path, worlds: usize) -> Result<()> {
     let cfg: NeatConfig =
         toml::from_str(&text).with_context(|| format!("{}", cfg_path.display()))?;
     cfg.validate()?;
+    // A process killed inside an atomic write left its temporary file behind.
+    deepga::output::remove_stale_temps(dir)?;
     let ck = dir.join("checkpoint.json");
     let mut st: RunState = match std::fs::read_to_string(&ck) {
         Ok(t) => serde_json::from_str(&t)

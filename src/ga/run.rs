@@ -19,7 +19,9 @@ use crate::eval::{EvalError, Evaluator, LocalEvaluator};
 use crate::genome::elite::{EliteError, EliteFile, ELITE_FORMAT, ELITE_VERSION};
 use crate::genome::param_hash;
 use crate::nn::IoShape;
-use crate::output::{append_line, create_new_dir, read_text, timestamp, write_atomic, FileError};
+use crate::output::{
+    append_line, create_new_dir, read_text, remove_stale_temps, timestamp, write_atomic, FileError,
+};
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::path::{Path, PathBuf};
 
@@ -169,6 +171,12 @@ pub fn load_state(dir: &Path) -> Result<GaState, RunError> {
 /// Continues a run from its checkpoint (or from generation 0, see [`load_state`]).
 pub fn resume(dir: &Path, opts: &RunOptions) -> Result<(), RunError> {
     let state = load_state(dir)?;
+    // A process killed inside an atomic write left its temporary file behind.
+    remove_stale_temps(dir)?;
+    let elites = dir.join(ELITES_DIR);
+    if elites.is_dir() {
+        remove_stale_temps(&elites)?;
+    }
     if state.generation == 0 {
         start_logs(dir)?;
     } else {

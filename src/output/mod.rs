@@ -39,6 +39,47 @@ fn temp_path(path: &Path) -> PathBuf {
     path.with_file_name(name)
 }
 
+/// Whether `name` is a temporary name of [`temp_path`] (`<file>.<pid>.<n>.tmp`).
+fn is_temp_name(name: &str) -> Option<u32> {
+    let rest = name.strip_suffix(".tmp")?;
+    let mut parts = rest.rsplitn(3, '.');
+    let n = parts.next()?;
+    let pid = parts.next()?;
+    let file = parts.next()?;
+    let digits = |s: &str| !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit());
+    (digits(n) && digits(pid) && !file.is_empty())
+        .then(|| pid.parse().ok())
+        .flatten()
+}
+
+/// Removes the temporary files a killed process left in `dir` (not recursive): a
+/// process killed inside [`write_atomic`] leaves its `<file>.<pid>.<n>.tmp` behind, and
+/// a resumed run calls this so its folder holds only what an uninterrupted run writes.
+/// Files of this process are kept. Returns how many were removed.
+pub fn remove_stale_temps(dir: &Path) -> Result<usize, FileError> {
+    let read_err = |source| FileError::Read {
+        path: dir.to_path_buf(),
+        source,
+    };
+    let mut removed = 0;
+    for entry in std::fs::read_dir(dir).map_err(read_err)? {
+        let path = entry.map_err(read_err)?.path();
+        let name = path
+            .file_name()
+            .and_then(|n| n.to_str())
+            .unwrap_or_default();
+        let stale = is_temp_name(name).is_some_and(|pid| pid != std::process::id());
+        if stale && path.is_file() {
+            std::fs::remove_file(&path).map_err(|source| FileError::Write {
+                path: path.clone(),
+                source,
+            })?;
+            removed += 1;
+        }
+    }
+    Ok(removed)
+}
+
 fn write_synced(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     let mut f = std::fs::File::create(path)?;
     f.write_all(bytes)?;
@@ -143,4 +184,40 @@ pub fn timestamp() -> String {
         (rem / 60) % 60,
         rem % 60
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_temporary_names_of_other_processes_are_removed() {
+        let dir = std::env::temp_dir().join(format!("deepga-stale-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let keep = [
+            "gen_00001.json".to_string(),
+            "notes.tmp".to_string(),
+            "gen.x.1.tmp".to_string(),
+            format!("gen_00002.json.{}.0.tmp", std::process::id()),
+        ];
+        for name in &keep {
+            std::fs::write(dir.join(name), b"k").unwrap();
+        }
+        // What a process killed inside `write_atomic` leaves.
+        let other = std::process::id().wrapping_add(1);
+        std::fs::write(dir.join(format!("gen_00001.json.{other}.3.tmp")), b"s").unwrap();
+        write_atomic(&dir.join("checkpoint.json"), b"{}").unwrap();
+        assert_eq!(remove_stale_temps(&dir).unwrap(), 1);
+        let mut left: Vec<String> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        left.sort();
+        let mut want: Vec<String> = keep.to_vec();
+        want.push("checkpoint.json".into());
+        want.sort();
+        assert_eq!(left, want);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
