@@ -13,5 +13,8 @@ run: setup
 test: setup
 	cargo test --release
 
+# The bench also measures the plain ale-py + PyTorch loop it is compared with
+# (scripts/alternative/setup.sh installs it in its own venv).
 bench: setup
+	bash scripts/alternative/setup.sh
 	cargo run --release -- bench

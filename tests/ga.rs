@@ -109,6 +109,30 @@ fn same_run_on_one_and_two_threads_with_and_without_lockstep() {
     assert!(again.unwrap_err().to_string().contains("already exists"));
 }
 
+/// The direct convolutions: the same run on 1 thread one at a time and on 2 threads in
+/// lockstep, with the key kept in the run's config.
+#[test]
+fn direct_convolutions_give_the_same_run_on_any_thread_count_and_lockstep() {
+    let opts = RunOptions {
+        quiet: true,
+        ..Default::default()
+    };
+    let (d1, d2) = (tempdir("direct1"), tempdir("direct2"));
+    let mut a = tiny(1);
+    a.extend(["ga.lockstep=1".into(), "net.conv_impl=\"direct\"".into()]);
+    let mut b = tiny(2);
+    b.push("net.conv_impl=\"direct\"".into());
+    for (o, d) in [(a, &d1), (b, &d2)] {
+        let c = Config::from_str_with(DEFAULT_CONFIG, "d", &o).unwrap();
+        train(c, Path::new("."), Some(d), &opts).unwrap();
+    }
+    assert_eq!(log_body(&d1), log_body(&d2));
+    assert_eq!(elite_seeds(&d1), elite_seeds(&d2));
+    assert_eq!(eval_scores(&d1), eval_scores(&d2));
+    let written = std::fs::read_to_string(d1.join("config.toml")).unwrap();
+    assert!(written.contains("conv_impl = \"direct\""), "{written}");
+}
+
 fn deepga(args: &[String]) -> std::process::Child {
     Command::new(env!("CARGO_BIN_EXE_deepga"))
         .args(args)

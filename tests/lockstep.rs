@@ -3,7 +3,7 @@
 use deepga::config::{Config, EnvConfig, DEFAULT_CONFIG};
 use deepga::eval::{lockstep_chunks, Episode, Worker};
 use deepga::genome::LoadParams;
-use deepga::nn::{Arch, NetConfig};
+use deepga::nn::{Arch, ConvImpl, NetConfig};
 
 fn alone_and_together(
     env: &EnvConfig,
@@ -33,12 +33,15 @@ fn atari_episodes_in_lockstep_equal_episodes_alone() {
         Recurrent::Released,
         Recurrent::Evolvable,
     ] {
-        let mut net = NetConfig::new(Arch::Small, recurrent);
-        // Recurrent dropout drawn from each episode's stream, often enough to matter.
-        net.recurrent_dropout = 0.3;
-        let seeds: Vec<u64> = (0..5).collect();
-        let (a, b) = alone_and_together(&cfg.env, &net, &seeds, 1_500, 3);
-        assert_eq!(a, b, "recurrent={recurrent:?}");
+        for conv_impl in [ConvImpl::Libtorch, ConvImpl::Direct] {
+            let mut net = NetConfig::new(Arch::Small, recurrent);
+            net.conv_impl = conv_impl;
+            // Recurrent dropout drawn from each episode's stream, often enough to matter.
+            net.recurrent_dropout = 0.3;
+            let seeds: Vec<u64> = (0..5).collect();
+            let (a, b) = alone_and_together(&cfg.env, &net, &seeds, 1_500, 3);
+            assert_eq!(a, b, "recurrent={recurrent:?} conv_impl={conv_impl:?}");
+        }
     }
 }
 

@@ -15,7 +15,8 @@
 //! 4. plus the bias, then `max(0, .)` if asked.
 //!
 //! The AVX2 + FMA path computes exactly these operations eight lanes at a time, several
-//! outputs per pass so that each row of `b` (the weights) is read once per four inputs;
+//! outputs per pass so that each row of `b` (the weights) is read once per batch; for
+//! batches, an AVX-512F path runs two inputs' lane sums in one 16-lane register;
 //! the portable path computes them one output at a time with `f32::mul_add`, which is
 //! correctly rounded on every CPU (in software where there is no FMA unit, slowly).
 //! Both give the same bits (tested), and the blocking never changes an output's order.
@@ -40,8 +41,11 @@ pub struct Dense<'p> {
 /// Which implementation [`Dense::apply_on`] runs (both give the same bits).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Path {
-    /// AVX2 + FMA where the CPU has them, else portable.
+    /// AVX-512F for batches (two inputs per register) where the CPU has it, else
+    /// AVX2 + FMA where it has them, else portable.
     Fastest,
+    /// AVX2 + FMA (panics without them).
+    Avx2,
     /// One output at a time in plain Rust.
     Portable,
 }
@@ -62,10 +66,20 @@ impl Dense<'_> {
         assert!(a.len() >= m * k && b.len() >= n * k && bias.len() >= n && c.len() >= m * n);
         #[cfg(target_arch = "x86_64")]
         {
+            let avx2 = std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma");
             if path == Path::Fastest
-                && std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
+                && m >= 2
+                && avx2
+                && std::arch::is_x86_feature_detected!("avx512f")
             {
+                // SAFETY: the CPU supports AVX-512F, AVX2 and FMA (checked just above)
+                // and the slices hold the dimensions (asserted above).
+                unsafe { kernels::gemm_nt_pairs(self, a, m, c) };
+                return;
+            }
+            assert!(path != Path::Avx2 || avx2, "this CPU lacks AVX2 and FMA");
+            if path != Path::Portable && avx2 {
                 // SAFETY: the CPU supports AVX2 and FMA (checked just above) and the
                 // slices hold the dimensions (asserted above), which is all
                 // `avx2::gemm_nt` requires.
@@ -137,16 +151,20 @@ mod tests {
         }
     }
 
-    fn run(m: usize, n: usize, k: usize, relu: bool, portable: bool) -> Vec<f32> {
+    fn run_on(path: Path, m: usize, n: usize, k: usize, relu: bool) -> Vec<f32> {
         let (a, b, bias) = (random(m * k, 1), random(n * k, 2), random(n, 3));
         let mut c = vec![f32::NAN; m * n];
+        dense(&b, &bias, n, k, relu).apply_on(path, &a, m, &mut c);
+        c
+    }
+
+    fn run(m: usize, n: usize, k: usize, relu: bool, portable: bool) -> Vec<f32> {
         let path = if portable {
             Path::Portable
         } else {
             Path::Fastest
         };
-        dense(&b, &bias, n, k, relu).apply_on(path, &a, m, &mut c);
-        c
+        run_on(path, m, n, k, relu)
     }
 
     const SHAPES: [(usize, usize, usize); 8] = [
@@ -162,12 +180,21 @@ mod tests {
 
     #[test]
     fn fast_and_portable_paths_agree_bit_for_bit() {
+        let bits = |v: Vec<f32>| v.iter().map(|x| x.to_bits()).collect::<Vec<u32>>();
         for &(m, n, k) in &SHAPES {
             for relu in [false, true] {
-                let (f, p) = (run(m, n, k, relu, false), run(m, n, k, relu, true));
-                let fb: Vec<u32> = f.iter().map(|x| x.to_bits()).collect();
-                let pb: Vec<u32> = p.iter().map(|x| x.to_bits()).collect();
-                assert_eq!(fb, pb, "m={m} n={n} k={k} relu={relu}");
+                let p = bits(run(m, n, k, relu, true));
+                // Fastest is AVX-512 for batches on this machine; AVX2 is checked alone.
+                assert_eq!(
+                    bits(run(m, n, k, relu, false)),
+                    p,
+                    "m={m} n={n} k={k} relu={relu}"
+                );
+                assert_eq!(
+                    bits(run_on(Path::Avx2, m, n, k, relu)),
+                    p,
+                    "avx2 m={m} n={n} k={k}"
+                );
             }
         }
     }

@@ -6,7 +6,7 @@
 //! The full 3 x 3 convolution kernels keep the portable path's order of fused
 //! multiply-adds per output, so AVX-512, AVX2 and plain Rust agree bit for bit.
 #[cfg(target_arch = "x86_64")]
-pub use avx2::gemm_nt;
+pub use avx2::{gemm_nt, gemm_nt_pairs};
 
 /// The recurrence compiled with AVX2 enabled (plain Rust: the compiler vectorises it,
 /// without fused multiply-adds, so it gives the portable path's bits).
@@ -111,6 +111,170 @@ pub unsafe fn conv3x3_avx2(xp: &[f32], wp: &[f32], c: usize, h: usize, w: usize,
             }
         }
         cb += if two { 16 } else { 8 };
+    }
+}
+
+/// Picks the `direct::tile` instance for `$p` pixels by `$nb` channel blocks.
+#[cfg(target_arch = "x86_64")]
+macro_rules! direct_tile {
+    ($f:ident, $p:expr, $nb:expr, $args:tt) => {
+        match $nb {
+            2 => direct_tile!(@p $f, 2, $p, $args; 1 2 3 4 5 6 7 8 9 10 11 12),
+            _ => direct_tile!(@p $f, 1, $p, $args; 1 2 3 4 5 6 7 8 9 10 11 12),
+        }
+    };
+    (@p $f:ident, $nb:literal, $p:expr, $args:tt; $($n:literal)*) => {
+        match $p {
+            $($n => direct::$f::<$n, $nb> $args,)*
+            _ => unreachable!("tile sizes are bounded by the callers"),
+        }
+    };
+}
+
+/// [`super::direct::DirectConv::run`] with AVX-512F: tiles of up to 12 output pixels
+/// by 1 or 2 blocks of 16 output channels, one accumulator each;
+/// for each weight row the blocks are loaded once and each pixel's input broadcast, one
+/// fused multiply-add per accumulator continuing the sum, in the portable path's order.
+///
+/// # Safety
+/// The CPU must support AVX-512F, `conv.cout % 16 == 0`, `xp` must hold the padded
+/// input and `out` the output of `conv`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+pub unsafe fn direct_avx512(conv: &super::direct::DirectConv, xp: &[f32], out: &mut [f32]) {
+    let (nq, cout) = (conv.at.len(), conv.cout);
+    let (xp, out) = (xp.as_ptr(), out.as_mut_ptr());
+    let mut cb = 0;
+    while cb < cout {
+        // Two blocks by 12 pixels: 24 accumulators, and each weight vector loaded once
+        // per 12 pixels (the weights of the larger layers live in L2).
+        let nb = if cout - cb >= 32 { 2 } else { 1 };
+        let most = 12;
+        let mut q = 0;
+        while q < nq {
+            let p = (nq - q).min(most);
+            // SAFETY: pixels q..q + p and channels cb..cb + 16 * nb exist.
+            direct_tile!(tile512, p, nb, (conv, xp, out, q, cb));
+            q += p;
+        }
+        cb += 16 * nb;
+    }
+}
+
+/// As [`direct_avx512`] with AVX2 and FMA: 8 lanes, tiles of up to 6 pixels by 1 or 2
+/// blocks.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA, `conv.cout % 8 == 0`, and the slices must hold
+/// the sizes of [`direct_avx512`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+pub unsafe fn direct_avx2(conv: &super::direct::DirectConv, xp: &[f32], out: &mut [f32]) {
+    let (nq, cout) = (conv.at.len(), conv.cout);
+    let (xp, out) = (xp.as_ptr(), out.as_mut_ptr());
+    let mut cb = 0;
+    while cb < cout {
+        let nb = if cout - cb >= 16 { 2 } else { 1 };
+        let mut q = 0;
+        while q < nq {
+            let p = (nq - q).min(6);
+            // SAFETY: pixels q..q + p and channels cb..cb + 8 * nb exist.
+            direct_tile!(tile256, p, nb, (conv, xp, out, q, cb));
+            q += p;
+        }
+        cb += 8 * nb;
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::needless_range_loop)] // tiles index accumulators by (pixel, block)
+mod direct {
+    use crate::nn::direct::DirectConv;
+    use std::arch::x86_64::*;
+
+    /// Outputs of pixels `q..q + P`, channels `cb..cb + 16 * NB`.
+    ///
+    /// # Safety
+    /// AVX-512F; those pixels and channels exist, `xp` and `out` hold `c`'s buffers.
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    pub unsafe fn tile512<const P: usize, const NB: usize>(
+        c: &DirectConv,
+        xp: *const f32,
+        out: *mut f32,
+        q: usize,
+        cb: usize,
+    ) {
+        let (k, cin, cout) = (c.k, c.cin, c.cout);
+        let row = k * cin;
+        let at: [*const f32; P] = std::array::from_fn(|p| xp.add(c.at[q + p]));
+        let mut acc = [[_mm512_setzero_ps(); NB]; P];
+        for ky in 0..k {
+            let xo = ky * c.pw * cin;
+            let wk = c.packed.as_ptr().add(ky * row * cout + cb);
+            for j in 0..row {
+                let wv: [__m512; NB] =
+                    std::array::from_fn(|b| _mm512_loadu_ps(wk.add(j * cout + 16 * b)));
+                for p in 0..P {
+                    let xv = _mm512_set1_ps(*at[p].add(xo + j));
+                    for b in 0..NB {
+                        acc[p][b] = _mm512_fmadd_ps(wv[b], xv, acc[p][b]);
+                    }
+                }
+            }
+        }
+        let zero = _mm512_setzero_ps();
+        for b in 0..NB {
+            let bv = _mm512_loadu_ps(c.bias.as_ptr().add(cb + 16 * b));
+            for p in 0..P {
+                let v = _mm512_add_ps(acc[p][b], bv);
+                _mm512_storeu_ps(
+                    out.add((q + p) * cout + cb + 16 * b),
+                    _mm512_max_ps(v, zero),
+                );
+            }
+        }
+    }
+
+    /// As [`tile512`] with 8-lane blocks.
+    ///
+    /// # Safety
+    /// AVX2 and FMA; those pixels and channels exist, `xp` and `out` hold `c`'s buffers.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    pub unsafe fn tile256<const P: usize, const NB: usize>(
+        c: &DirectConv,
+        xp: *const f32,
+        out: *mut f32,
+        q: usize,
+        cb: usize,
+    ) {
+        let (k, cin, cout) = (c.k, c.cin, c.cout);
+        let row = k * cin;
+        let at: [*const f32; P] = std::array::from_fn(|p| xp.add(c.at[q + p]));
+        let mut acc = [[_mm256_setzero_ps(); NB]; P];
+        for ky in 0..k {
+            let xo = ky * c.pw * cin;
+            let wk = c.packed.as_ptr().add(ky * row * cout + cb);
+            for j in 0..row {
+                let wv: [__m256; NB] =
+                    std::array::from_fn(|b| _mm256_loadu_ps(wk.add(j * cout + 8 * b)));
+                for p in 0..P {
+                    let xv = _mm256_set1_ps(*at[p].add(xo + j));
+                    for b in 0..NB {
+                        acc[p][b] = _mm256_fmadd_ps(wv[b], xv, acc[p][b]);
+                    }
+                }
+            }
+        }
+        let zero = _mm256_setzero_ps();
+        for b in 0..NB {
+            let bv = _mm256_loadu_ps(c.bias.as_ptr().add(cb + 8 * b));
+            for p in 0..P {
+                let v = _mm256_add_ps(acc[p][b], bv);
+                _mm256_storeu_ps(out.add((q + p) * cout + cb + 8 * b), _mm256_max_ps(v, zero));
+            }
+        }
     }
 }
 
@@ -226,9 +390,12 @@ mod avx2 {
             // Sums run over `k` in blocks of KC (the inputs' block then stays in L1),
             // weights outside inputs within a block; each output's lane sums are stored
             // between blocks and continue in the same order, so blocking changes no bit.
+            // One input has nothing to keep in L1: whole rows, which the hardware
+            // prefetchers stream best.
+            let kc = if m == 1 { k8.max(1) } else { KC };
             let mut t0 = 0;
             loop {
-                let t1 = (t0 + KC).min(k8);
+                let t1 = (t0 + kc).min(k8);
                 let mut j = 0;
                 while j < n {
                     let nb = if m == 1 {
@@ -295,10 +462,142 @@ mod avx2 {
         });
     }
 
+    /// As [`gemm_nt`] with AVX-512F, two inputs per 16-lane register: the low half holds
+    /// the eight lane sums of input `2r`, the high half those of input `2r + 1`, each lane
+    /// continuing exactly the chain of fused multiply-adds that [`gemm_nt`] and the
+    /// portable path compute for that output (the weights' 8 floats are broadcast to both
+    /// halves), so the bits are the same; then each half is reduced as there. The pairs'
+    /// inputs are first interleaved by 8 floats, so one load fills a register. Twice the
+    /// multiply-adds per instruction of [`gemm_nt`], which a batch is bound by; whole
+    /// rows per pass, so the weights stream once and the inputs stay in L2. An odd last
+    /// input goes through [`gemm_nt`].
+    ///
+    /// # Safety
+    /// The CPU must support AVX-512F, AVX2 and FMA and the slices must hold the
+    /// dimensions.
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    pub unsafe fn gemm_nt_pairs(d: &Dense, a: &[f32], m: usize, c: &mut [f32]) {
+        let (n, k) = (d.outputs, d.inputs);
+        let (pairs, k8) = (m / 2, k - k % L);
+        if pairs > 0 {
+            PACKED.with(|packed| {
+                let mut packed = packed.borrow_mut();
+                if packed.len() < 2 * pairs * k8 {
+                    packed.resize(2 * pairs * k8, 0.0);
+                }
+                for r in 0..pairs {
+                    let (x0, x1) = (&a[2 * r * k..], &a[(2 * r + 1) * k..]);
+                    let dst = &mut packed[2 * r * k8..2 * (r + 1) * k8];
+                    for (u, d16) in dst.chunks_exact_mut(2 * L).enumerate() {
+                        d16[..L].copy_from_slice(&x0[u * L..(u + 1) * L]);
+                        d16[L..].copy_from_slice(&x1[u * L..(u + 1) * L]);
+                    }
+                }
+                let p = Pairs {
+                    d,
+                    a,
+                    packed: packed.as_ptr(),
+                    k8,
+                };
+                let mut j = 0;
+                while j < n {
+                    let nb = (n - j).min(6);
+                    let mut i = 0;
+                    while i < pairs {
+                        let ma = (pairs - i).min(4);
+                        // SAFETY (every call): pairs i..i+ma (inputs up to 2(i+ma) <= m)
+                        // and outputs j..j+nb exist.
+                        macro_rules! go {
+                            ($($m:literal)*) => {
+                                match (ma, nb) {
+                                    $(($m, 6) => p.tile::<$m, 6>(i, j, c),
+                                      ($m, 5) => p.tile::<$m, 5>(i, j, c),
+                                      ($m, 4) => p.tile::<$m, 4>(i, j, c),
+                                      ($m, 3) => p.tile::<$m, 3>(i, j, c),
+                                      ($m, 2) => p.tile::<$m, 2>(i, j, c),
+                                      ($m, _) => p.tile::<$m, 1>(i, j, c),)*
+                                    _ => unreachable!("at most 4 pairs"),
+                                }
+                            };
+                        }
+                        go!(1 2 3 4);
+                        i += ma;
+                    }
+                    j += nb;
+                }
+            });
+        }
+        if m % 2 == 1 {
+            let last = m - 1;
+            gemm_nt(d, &a[last * k..], 1, &mut c[last * n..]);
+        }
+    }
+
+    /// The operands of [`gemm_nt_pairs`].
+    struct Pairs<'s> {
+        d: &'s Dense<'s>,
+        a: &'s [f32],
+        /// Pair `r`'s inputs interleaved by 8: `[a(2r)[t..t+8], a(2r+1)[t..t+8], ...]`.
+        packed: *const f32,
+        k8: usize,
+    }
+
+    impl Pairs<'_> {
+        /// Outputs of inputs `2i..2i + 2MA` and outputs `j..j+NB`, one 16-lane
+        /// accumulator per pair and output.
+        ///
+        /// # Safety
+        /// AVX-512F, AVX2 and FMA; those inputs and outputs exist in the operands.
+        #[target_feature(enable = "avx512f,avx2,fma")]
+        #[inline]
+        unsafe fn tile<const MA: usize, const NB: usize>(&self, i: usize, j: usize, c: &mut [f32]) {
+            let (n, k, k8) = (self.d.outputs, self.d.inputs, self.k8);
+            let bp: [*const f32; NB] =
+                std::array::from_fn(|q| self.d.weight.as_ptr().add((j + q) * k));
+            let xp: [*const f32; MA] = std::array::from_fn(|r| self.packed.add(2 * (i + r) * k8));
+            let mut acc = [[_mm512_setzero_ps(); NB]; MA];
+            let mut t = 0;
+            while t < k8 {
+                let bv: [__m512; NB] = std::array::from_fn(|q| {
+                    let w = _mm256_castps_pd(_mm256_loadu_ps(bp[q].add(t)));
+                    _mm512_castpd_ps(_mm512_broadcast_f64x4(w))
+                });
+                for r in 0..MA {
+                    let av = _mm512_loadu_ps(xp[r].add(2 * t));
+                    for q in 0..NB {
+                        acc[r][q] = _mm512_fmadd_ps(av, bv[q], acc[r][q]);
+                    }
+                }
+                t += L;
+            }
+            for r in 0..MA {
+                for h in 0..2 {
+                    let input = 2 * (i + r) + h;
+                    let ap = self.a.as_ptr().add(input * k);
+                    for q in 0..NB {
+                        let v = _mm512_castps_pd(acc[r][q]);
+                        let half = if h == 0 {
+                            _mm512_castpd512_pd256(v)
+                        } else {
+                            _mm512_extractf64x4_pd::<1>(v)
+                        };
+                        let mut s = reduce(_mm256_castpd_ps(half));
+                        for u in k8..k {
+                            s = (*ap.add(u)).mul_add(*bp[q].add(u), s);
+                        }
+                        c[input * n + j + q] = finish(s, self.d.bias[j + q], self.d.relu);
+                    }
+                }
+            }
+        }
+    }
+
     /// Floats of `k` per block.
     const KC: usize = 512;
 
     thread_local! {
+        /// The interleaved inputs of [`gemm_nt_pairs`] (grown once, then reused).
+        static PACKED: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
         /// Lane sums carried between blocks of `k` (grown once, then reused).
         static ACC: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
     }
@@ -399,4 +698,27 @@ pub unsafe fn fma_chains(iters: usize, a: f32, b: f32) -> f32 {
         }
     }
     acc.iter().flatten().sum()
+}
+
+/// As [`fma_chains`] with AVX-512F: 12 independent 16-lane chains (enough to cover the
+/// fused multiply-add latency on both FMA units).
+///
+/// # Safety
+/// The CPU must support AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+pub unsafe fn fma_chains512(iters: usize, a: f32, b: f32) -> f32 {
+    use std::arch::x86_64::*;
+    let (va, vb) = (_mm512_set1_ps(a), _mm512_set1_ps(b));
+    let mut acc = [_mm512_setzero_ps(); 12];
+    for _ in 0..iters {
+        for v in acc.iter_mut() {
+            *v = _mm512_fmadd_ps(*v, va, vb);
+        }
+    }
+    let mut s = 0.0;
+    for v in acc {
+        s += _mm512_reduce_add_ps(v);
+    }
+    s
 }

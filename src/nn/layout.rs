@@ -26,6 +26,25 @@ pub enum RecurrentImpl {
     Libtorch,
 }
 
+/// How the strided convolutions are computed (`docs/networks.md`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum ConvImpl {
+    /// libtorch's `conv2d` (oneDNN), one input at a time: the reference, and the meaning
+    /// of every config, checkpoint and elite written without the key.
+    #[default]
+    Libtorch,
+    /// deepga's own kernel ([`crate::nn::direct`]): the same bits on every CPU and batch
+    /// size, faster at batch 1; equal to libtorch's to rounding, not bit for bit.
+    Direct,
+}
+
+impl ConvImpl {
+    pub fn is_libtorch(&self) -> bool {
+        *self == ConvImpl::Libtorch
+    }
+}
+
 /// Which recurrent layer follows conv1 (`docs/networks.md` gives every rule).
 ///
 /// In a config, `net.recurrent` takes `false` (none), `true` (= `thesis`) or a variant
@@ -147,6 +166,11 @@ pub struct NetConfig {
     /// Implementation of the recurrent layer.
     #[serde(default)]
     pub recurrent_impl: RecurrentImpl,
+    /// Implementation of the strided convolutions: `libtorch` (when absent) or `direct`.
+    /// Left out of the written config when `libtorch`, so existing configs keep their
+    /// text and hash.
+    #[serde(default, skip_serializing_if = "ConvImpl::is_libtorch")]
+    pub conv_impl: ConvImpl,
     /// `evolvable` only: probability that a feature's gate is zeroed in a forward pass
     /// (the author's recurrent dropout, 0.1), drawn from the episode's seed; 0 = off.
     #[serde(default = "default_rec_dropout")]
@@ -180,6 +204,7 @@ impl NetConfig {
             recurrent_iters: None,
             recurrent_init_std: DEFAULT_REC_INIT_STD,
             recurrent_impl: RecurrentImpl::Fused,
+            conv_impl: ConvImpl::Libtorch,
             recurrent_dropout: DEFAULT_REC_DROPOUT,
         }
     }

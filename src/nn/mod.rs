@@ -15,6 +15,7 @@
 //! individual is writing the vector, with no tensor created. The input tensor is a view
 //! of the network's own input buffer, which environments write into directly.
 use crate::nn::dense::Dense;
+use crate::nn::direct::DirectNet;
 use crate::nn::layout::{geometry, ConvGeom};
 use crate::nn::recurrence::{recurrence, recurrence_scratch_len, FullRecurrence, FullRule};
 use rand::{RngExt, SeedableRng};
@@ -22,13 +23,24 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use tch::{Device, Kind, Tensor};
 
 pub mod dense;
+pub mod direct;
 mod kernels;
 
-/// Multiply-adds per second of one core at its peak FMA rate (AVX2 + FMA, 8 lanes, 8
-/// independent chains), measured over `iters` rounds; `None` without AVX2 and FMA.
+/// Multiply-adds per second of one core at its peak FMA rate, measured over `iters`
+/// rounds of independent fused multiply-add chains with the widest vectors this CPU has
+/// (AVX-512F: 12 chains of 16 lanes; else AVX2 + FMA: 8 chains of 8 lanes); `None`
+/// without AVX2 and FMA.
 pub fn peak_fma_rate(iters: usize) -> Option<f64> {
     #[cfg(target_arch = "x86_64")]
     {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            let t = std::time::Instant::now();
+            // SAFETY: AVX-512F is present (checked just above).
+            let s = unsafe { kernels::fma_chains512(iters, 0.999_999, 1e-7) };
+            let secs = t.elapsed().as_secs_f64();
+            std::hint::black_box(s);
+            return Some((iters * 12 * 16) as f64 / secs.max(1e-12));
+        }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
             let t = std::time::Instant::now();
@@ -46,8 +58,9 @@ pub mod layout;
 pub mod recurrence;
 
 pub use layout::{
-    conv1_shape, layout, recurrent_iters, same_pad, Arch, Entry, Init, IoShape, Layout, NetConfig,
-    Recurrent, RecurrentImpl, AUTHOR_REC_ITERS, DEFAULT_REC_DROPOUT, DEFAULT_REC_INIT_STD,
+    conv1_shape, layout, recurrent_iters, same_pad, Arch, ConvImpl, Entry, Init, IoShape, Layout,
+    NetConfig, Recurrent, RecurrentImpl, AUTHOR_REC_ITERS, DEFAULT_REC_DROPOUT,
+    DEFAULT_REC_INIT_STD,
 };
 pub use recurrence::ConvKernel;
 
@@ -85,6 +98,10 @@ pub struct Network {
     rec_extra: usize,
     /// The author's variants' buffers.
     full: Option<FullRecurrence>,
+    /// The `direct` convolutions and their buffers (`conv_impl = "direct"`).
+    direct: Option<DirectNet>,
+    /// conv1's maps, channel-major, between `direct` and the recurrent layer.
+    conv1_chw: Vec<f32>,
     /// Per-lane RNG of the recurrent dropout (`evolvable`), set per episode.
     lane_rng: Vec<Xoshiro256PlusPlus>,
     /// `evolvable`: iterations of each feature in the current forward pass.
@@ -185,6 +202,8 @@ impl Network {
             .recurrent
             .is_full()
             .then(|| FullRecurrence::new(g1.spec.out, g1.out_h, g1.out_w));
+        let direct = (cfg.conv_impl == ConvImpl::Direct)
+            .then(|| DirectNet::new(&geoms, io.height, io.width));
         let (hid, fan_in) = (fw.shape[0], fw.shape[1]);
         if fan_in != flat || ow.shape != [io.actions, hid] {
             return Err(NetError::Invalid("fully connected layer shapes".into()));
@@ -203,6 +222,8 @@ impl Network {
             rec_offset,
             rec_extra,
             full,
+            direct,
+            conv1_chw: vec![0.0; g1.spec.out * g1.out_h * g1.out_w],
             lane_rng: (0..batch)
                 .map(|_| Xoshiro256PlusPlus::seed_from_u64(0))
                 .collect(),
@@ -248,12 +269,21 @@ impl Network {
     }
     /// The layout with the parameter vector, to build an individual in place.
     pub fn layout_and_params_mut(&mut self) -> (&Layout, &mut [f32]) {
+        self.weights_changed();
         (&self.layout, &mut self.params)
     }
 
     /// The flat parameter vector, to write an individual into.
     pub fn params_mut(&mut self) -> &mut [f32] {
+        self.weights_changed();
         &mut self.params
+    }
+
+    /// The `direct` convolutions repack their weights before the next forward pass.
+    fn weights_changed(&mut self) {
+        if let Some(d) = self.direct.as_mut() {
+            d.stale = true;
+        }
     }
     /// Input `i` of the batch (`[channels, height, width]`), to write an observation into.
     pub fn input_mut(&mut self, i: usize) -> &mut [f32] {
@@ -275,11 +305,15 @@ impl Network {
         self.lane_rng[lane] = Xoshiro256PlusPlus::seed_from_u64(seed);
     }
 
-    /// Uses `kernel` for the author's variants' convolutions (tests, bench); panics if
-    /// the CPU cannot run it. Every kernel gives the same bits.
+    /// Uses `kernel` for the author's variants' convolutions and the `direct`
+    /// convolutions (tests, bench); panics if the CPU cannot run it. Every kernel gives
+    /// the same bits.
     pub fn set_conv_kernel(&mut self, kernel: ConvKernel) {
         if let Some(f) = self.full.as_mut() {
             f.set_kernel(kernel);
+        }
+        if let Some(d) = self.direct.as_mut() {
+            d.set_kernel(kernel);
         }
     }
 
@@ -468,8 +502,13 @@ impl Network {
     /// Feature maps after conv1 and (for recurrent nets) after each listed iteration of
     /// the recurrent layer, for input 0; used by activation pictures.
     pub fn conv1_maps(&mut self, iters: &[usize]) -> Result<Conv1Maps, NetError> {
-        let x = self.input_t.f_narrow(0, 0, 1)?;
-        let o = self.conv(&x, &self.convs[0])?;
+        let o = if self.direct.is_some() {
+            self.pack_direct();
+            self.direct_conv1(0)?
+        } else {
+            let x = self.input_t.f_narrow(0, 0, 1)?;
+            self.conv(&x, &self.convs[0])?
+        };
         let mut base = vec![0f32; o.numel()];
         o.f_copy_data(&mut base, o.numel())?;
         let mut maps = Vec::new();
@@ -505,7 +544,14 @@ impl Network {
         }
         let _guard = tch::no_grad_guard();
         let [(w1, b1, k1, n1), (w2, b2, k2, n2)] = self.fc;
+        if self.direct.is_some() {
+            self.pack_direct();
+        }
         for i in 0..n {
+            if self.direct.is_some() {
+                self.forward_direct(i)?;
+                continue;
+            }
             let x = self.input_t.f_narrow(0, i as i64, 1)?;
             let mut h = self.conv(&x, &self.convs[0])?;
             if self.cfg.recurrent.is_some() {
@@ -530,6 +576,80 @@ impl Network {
         };
         layer(w1, b1, k1, n1, true).apply(&self.flat, n, &mut self.hidden);
         layer(w2, b2, k2, n2, false).apply(&self.hidden, n, &mut self.out);
+        Ok(())
+    }
+
+    /// Packs the `direct` convolutions' weights if the parameters changed.
+    fn pack_direct(&mut self) {
+        let Some(d) = self.direct.as_mut() else {
+            return;
+        };
+        if !d.stale {
+            return;
+        }
+        for (l, conv) in d.convs.iter_mut().enumerate() {
+            let we = self.layout.get(&format!("conv{}.weight", l + 1));
+            let be = self.layout.get(&format!("conv{}.bias", l + 1));
+            if let (Some(we), Some(be)) = (we, be) {
+                conv.load(
+                    &self.params[we.offset..we.offset + we.len],
+                    &self.params[be.offset..be.offset + be.len],
+                );
+            }
+        }
+        d.stale = false;
+    }
+
+    /// conv1 of input `i` by the `direct` kernel, as a `[1, c, h, w]` tensor.
+    fn direct_conv1(&mut self, i: usize) -> Result<Tensor, NetError> {
+        let n = self.io.channels * self.io.height * self.io.width;
+        let d = self
+            .direct
+            .as_mut()
+            .ok_or_else(|| NetError::Invalid("no direct convolutions".into()))?;
+        d.set_input(0, &self.input[i * n..(i + 1) * n]);
+        d.run(0);
+        d.output_chw(0, &mut self.conv1_chw);
+        let (c, h, w) = self.conv1_shape();
+        Ok(Tensor::f_from_slice(&self.conv1_chw)?.f_view([1, c as i64, h as i64, w as i64])?)
+    }
+
+    /// Input `i`'s convolutions (and recurrent layer) by the `direct` kernels, into its
+    /// row of the fully connected layer's input.
+    fn forward_direct(&mut self, i: usize) -> Result<(), NetError> {
+        let n = self.io.channels * self.io.height * self.io.width;
+        let k1 = self.fc[0].2;
+        if self.cfg.recurrent.is_some() {
+            let o = self.direct_conv1(i)?;
+            let p = self.recurrent(&o, i, self.rec_iters)?.f_contiguous()?;
+            let len = self.conv1_chw.len();
+            if p.numel() != len {
+                return Err(NetError::Invalid("recurrent layer's output size".into()));
+            }
+            p.f_copy_data(&mut self.conv1_chw, len)?;
+        }
+        let d = self
+            .direct
+            .as_mut()
+            .ok_or_else(|| NetError::Invalid("no direct convolutions".into()))?;
+        if self.cfg.recurrent.is_some() {
+            d.set_input(1, &self.conv1_chw);
+        } else {
+            d.set_input(0, &self.input[i * n..(i + 1) * n]);
+            d.run(0);
+            d.chain(1);
+        }
+        let last = d.convs.len() - 1;
+        for l in 1..=last {
+            if l > 1 {
+                d.chain(l);
+            }
+            d.run(l);
+        }
+        if d.convs[last].output_len() != k1 {
+            return Err(NetError::Invalid("last convolution's output size".into()));
+        }
+        d.output_chw(last, &mut self.flat[i * k1..(i + 1) * k1]);
         Ok(())
     }
 

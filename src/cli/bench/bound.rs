@@ -49,14 +49,21 @@ fn raw_frames_us(game: &str, steps: usize) -> Result<f64> {
 }
 
 /// Seconds to read `bytes` of f32 weights once, warm (the measured read bandwidth of a
-/// buffer that size: the Large net's 16.2 MB fit in L3).
+/// buffer that size: the Large net's 16.2 MB fit in L3). The buffer is read as 8
+/// interleaved streams, as the fully connected kernel reads 8 weight rows at a time
+/// (more streams keep more reads in flight than one).
 fn stream_secs(bytes: usize) -> Result<f64> {
+    const STREAMS: usize = 8;
     let v: Vec<f32> = (0..bytes / 4).map(|i| (i % 7) as f32).collect();
+    let part = v.len() / STREAMS / 16 * 16;
     let us = time(70, || {
-        let mut acc = [0f32; 16];
-        for c in v.chunks_exact(16) {
-            for (a, x) in acc.iter_mut().zip(c) {
-                *a += x;
+        let mut acc = [[0f32; 16]; STREAMS];
+        for off in (0..part).step_by(16) {
+            for (s, a) in acc.iter_mut().enumerate() {
+                let c = &v[s * part + off..s * part + off + 16];
+                for (x, y) in a.iter_mut().zip(c) {
+                    *x += y;
+                }
             }
         }
         std::hint::black_box(acc);
@@ -104,7 +111,7 @@ pub fn section(
         let bound = raw + stream_us + conv_us;
         println!(
             "  {:<22} measured {:>7.0} us, bound {:>6.0} us (raw {raw:.0} + fc {:.1} MB read {stream_us:.0} + {:.1} M conv MACs {conv_us:.0}): {:.0} % of the bound reached",
-            cfg.tag(),
+            super::name(cfg),
             step_us,
             bound,
             fc_bytes as f64 / 1e6,
@@ -112,7 +119,7 @@ pub fn section(
             100.0 * bound / step_us
         );
         rows.push(Row {
-            component: format!("{} step vs physical bound", cfg.tag()),
+            component: format!("{} step vs physical bound", super::name(cfg)),
             micros: *step_us,
             note: format!("bound {bound:.0} us ({:.0} %)", 100.0 * bound / step_us),
         });

@@ -7,7 +7,7 @@ use deepga::environment::Environment;
 use deepga::eval::{Batch, Evaluator, Job, LocalEvaluator, Phase};
 use deepga::genome::LoadParams;
 use deepga::genome::{mutate, Genome, Recipe};
-use deepga::nn::{Arch, IoShape, NetConfig, Network, Recurrent, RecurrentImpl};
+use deepga::nn::{Arch, ConvImpl, IoShape, NetConfig, Network, Recurrent, RecurrentImpl};
 use std::time::Instant;
 
 /// How a target reads in the report.
@@ -16,6 +16,22 @@ pub(crate) fn verdict(ok: bool) -> &'static str {
         "met"
     } else {
         "not met"
+    }
+}
+
+/// A network's name in the report: its tag, with `(direct)` for the direct convolutions.
+pub(crate) fn name(c: &NetConfig) -> String {
+    match c.conv_impl {
+        ConvImpl::Direct => format!("{} (direct)", c.tag()),
+        ConvImpl::Libtorch => c.tag(),
+    }
+}
+
+/// `c` with the direct convolutions.
+fn direct(c: &NetConfig) -> NetConfig {
+    NetConfig {
+        conv_impl: ConvImpl::Direct,
+        ..c.clone()
     }
 }
 
@@ -46,6 +62,7 @@ pub struct BenchOptions {
     pub cluster_only: bool,
 }
 
+mod alternative;
 mod bound;
 mod cluster;
 
@@ -176,9 +193,18 @@ fn validation(
     Ok((frames as f64 / secs, eps))
 }
 
+/// Indices into [`Parts::cfgs`].
+const LARGE: usize = 0;
+const LARGE_REC: usize = 1;
+const SMALL: usize = 2;
+const RELEASED: usize = 4;
+const LARGE_DIRECT: usize = 5;
+const SMALL_DIRECT: usize = 7;
+
 /// What the component measurements give the end-to-end section.
 struct Parts {
-    /// large, large-rec, small, small-rec, large-rec-released.
+    /// large, large-rec, small, small-rec, large-rec-released with libtorch's
+    /// convolutions, then the same five with the direct convolutions.
     cfgs: Vec<NetConfig>,
     step: f64,
     /// Forward passes of `cfgs`, then of large-rec and large-rec-released with the
@@ -237,6 +263,9 @@ fn components(opts: &BenchOptions, rows: &mut Vec<Row>) -> Result<Parts> {
         }
     }
     cfgs.push(NetConfig::new(Arch::Large, Recurrent::Released));
+    for i in 0..5 {
+        cfgs.push(direct(&cfgs[i]));
+    }
     let mut others: Vec<NetConfig> = Vec::new();
     for v in [Recurrent::Thesis, Recurrent::Released] {
         let mut lt = NetConfig::new(Arch::Large, v);
@@ -255,9 +284,9 @@ fn components(opts: &BenchOptions, rows: &mut Vec<Row>) -> Result<Parts> {
     for c in cfgs.iter().chain(&others) {
         let us = forward_us(c, actions, opts.forwards)?;
         let name = if c.recurrent_impl == RecurrentImpl::Libtorch && c.recurrent.is_some() {
-            format!("{} forward, batch 1 (libtorch recurrence)", c.tag())
+            format!("{} forward, batch 1 (libtorch recurrence)", name(c))
         } else {
-            format!("{} forward, batch 1", c.tag())
+            format!("{} forward, batch 1", name(c))
         };
         rows.push(Row {
             component: name,
@@ -397,7 +426,7 @@ fn end_to_end_section(
     let (step, mut_us) = (*step, *mut_us);
     println!();
     println!(
-        "{:<14} {:>12} {:>12} {:>8}  target",
+        "{:<27} {:>12} {:>12} {:>8}  target",
         "net", "floor f/s", "e2e f/s", "ratio"
     );
     let mut e2e = Vec::new();
@@ -412,8 +441,8 @@ fn end_to_end_section(
         // each other's data from the caches when they alternate.
         let excess_us = 4.0 * 1e6 / fps - (step + fwd[i]);
         println!(
-            "{:<14} {:>12.0} {:>12.0} {:>8.2}  >= 0.85 x floor: {}  ({:.0} ms per individual; {excess_us:.0} us per step beyond step + forward)",
-            c.tag(),
+            "{:<27} {:>12.0} {:>12.0} {:>8.2}  >= 0.85 x floor: {}  ({:.0} ms per individual; {excess_us:.0} us per step beyond step + forward)",
+            name(c),
             floor,
             fps,
             fps / floor,
@@ -425,7 +454,7 @@ fn end_to_end_section(
             per_ind * 1e3
         );
         rows.push(Row {
-            component: format!("{} end-to-end frames/s (1 thread)", c.tag()),
+            component: format!("{} end-to-end frames/s (1 thread)", name(c)),
             micros: 1e6 / fps,
             note: format!("floor {floor:.0} f/s, ratio {:.2}", fps / floor),
         });
@@ -433,36 +462,46 @@ fn end_to_end_section(
     println!();
     println!(
         "recurrent overhead, large: end-to-end ratio {:.2} (target >= 0.80: {})",
-        e2e[1] / e2e[0],
-        if e2e[1] / e2e[0] >= 0.8 {
+        e2e[LARGE_REC] / e2e[LARGE],
+        if e2e[LARGE_REC] / e2e[LARGE] >= 0.8 {
             "met"
         } else {
             "not met"
         }
     );
+    let n = cfgs.len();
     println!(
         "recurrent layer, fused vs libtorch (large forward): {:.2}x faster",
-        fwd[5] / fwd[1]
+        fwd[n] / fwd[LARGE_REC]
     );
     println!(
         "released overhead, large: end-to-end ratio {:.2} (target >= 0.45: {})",
-        e2e[4] / e2e[0],
-        verdict(e2e[4] / e2e[0] >= 0.45)
+        e2e[RELEASED] / e2e[LARGE],
+        verdict(e2e[RELEASED] / e2e[LARGE] >= 0.45)
     );
     println!(
         "released layer, Rust kernel vs libtorch's 20 conv2d (large forward): {:.2}x faster (target > 1: {})",
-        fwd[6] / fwd[4],
-        verdict(fwd[6] > fwd[4])
+        fwd[n + 1] / fwd[RELEASED],
+        verdict(fwd[n + 1] > fwd[RELEASED])
     );
-    let share = mut_us * 1e-6 / per_individual[0];
+    for i in 0..5 {
+        println!(
+            "{}: direct convolutions vs libtorch's, forward {:.2}x faster, end to end {:.2}x",
+            cfgs[i].tag(),
+            fwd[i] / fwd[i + 5],
+            e2e[i + 5] / e2e[i]
+        );
+    }
+    speed_targets(opts, fwd, &e2e, rows)?;
+    let share = mut_us * 1e-6 / per_individual[LARGE];
     println!(
         "large child's mutation / its episode: {:.2} % (target <= 2 %: {})",
         100.0 * share,
         verdict(share <= 0.02)
     );
 
-    let (fps2, _) = end_to_end(&opts.game, &cfgs[2], opts.individuals * 4, 2)?;
-    let (fps1, _) = end_to_end(&opts.game, &cfgs[2], opts.individuals * 4, 1)?;
+    let (fps2, _) = end_to_end(&opts.game, &cfgs[SMALL], opts.individuals * 4, 2)?;
+    let (fps1, _) = end_to_end(&opts.game, &cfgs[SMALL], opts.individuals * 4, 1)?;
     println!("scaling, small net: 2 threads {fps2:.0} f/s vs 1 thread {fps1:.0} f/s = {:.2}x (target >= 1.8: {})", fps2 / fps1, verdict(fps2 / fps1 >= 1.8));
     rows.push(Row {
         component: "small end-to-end frames/s (2 threads)".into(),
@@ -477,25 +516,86 @@ fn end_to_end_section(
         .collect())
 }
 
+/// The speed targets against the plain ale-py + PyTorch loop (one thread, batch-1
+/// argmax, no mutation or bookkeeping; `scripts/alternative/`), measured in this run
+/// when it is installed: deepga end to end at >= 1.5 x its frames/s on the Large and
+/// Small nets, which makes a Large step at most about 1.1 ms here.
+fn speed_targets(opts: &BenchOptions, fwd: &[f64], e2e: &[f64], rows: &mut Vec<Row>) -> Result<()> {
+    println!();
+    let frames = 2_000 * opts.individuals as u64;
+    for (net, lib, dir) in [
+        ("large", LARGE, LARGE_DIRECT),
+        ("small", SMALL, SMALL_DIRECT),
+    ] {
+        let step_ms = 4e3 / e2e[dir];
+        match alternative::run(net, &opts.game, frames) {
+            Ok(a) => {
+                let ratio = e2e[dir] / a.frames_per_second;
+                println!(
+                    "{net}: deepga end to end (direct) {:.0} f/s vs the ale-py + PyTorch loop {:.0} f/s: {ratio:.2}x (target >= 1.5: {}); with libtorch's convolutions {:.2}x",
+                    e2e[dir],
+                    a.frames_per_second,
+                    verdict(ratio >= 1.5),
+                    e2e[lib] / a.frames_per_second
+                );
+                println!(
+                    "  per agent step: deepga {step_ms:.2} ms end to end (forward {:.2} ms); the loop {:.2} ms (env step {:.2} ms, forward {:.2} ms)",
+                    fwd[dir] * 1e-3,
+                    4e3 / a.frames_per_second,
+                    a.env_step_ms,
+                    a.forward_ms
+                );
+                rows.push(Row {
+                    component: format!("{net} ale-py + PyTorch loop frames/s (1 thread)"),
+                    micros: 1e6 / a.frames_per_second,
+                    note: format!("deepga (direct) {ratio:.2}x"),
+                });
+            }
+            Err(e) => println!("{net}: the ale-py + PyTorch loop was not measured: {e}"),
+        }
+    }
+    let large_ms = 4e3 / e2e[LARGE_DIRECT];
+    println!(
+        "large step end to end (direct): {large_ms:.2} ms (target <= 1.1 ms: {})",
+        verdict(large_ms <= 1.1)
+    );
+    Ok(())
+}
+
 /// Validation in lockstep against one episode at a time, with a bit-for-bit check.
 fn lockstep_section(opts: &BenchOptions, cfgs: &[NetConfig], rows: &mut Vec<Row>) -> Result<()> {
     // Lockstep validation: one individual's episodes with batched forward passes.
     let lanes = deepga::config::DEFAULT_LOCKSTEP;
-    for c in [&cfgs[0], &cfgs[2]] {
+    let mut one_at_a_time = Vec::new();
+    for c in [
+        &cfgs[LARGE],
+        &cfgs[SMALL],
+        &cfgs[LARGE_DIRECT],
+        &cfgs[SMALL_DIRECT],
+    ] {
         let (one, a) = validation(&opts.game, c, 2 * lanes, 1)?;
         let (many, b) = validation(&opts.game, c, 2 * lanes, lanes)?;
+        one_at_a_time.push(one);
         println!(
             "{} validation, {} episodes {lanes} at a time in lockstep vs one at a time: {:.2}x ({many:.0} vs {one:.0} f/s); results bit-identical: {}",
-            c.tag(),
+            name(c),
             2 * lanes,
             many / one,
             if a == b { "yes" } else { "NO" }
         );
         rows.push(Row {
-            component: format!("{} validation frames/s, lockstep {lanes}", c.tag()),
+            component: format!("{} validation frames/s, lockstep {lanes}", name(c)),
             micros: 1e6 / many,
             note: format!("{:.2}x one at a time", many / one),
         });
+        if c.conv_impl == ConvImpl::Direct && c.arch == Arch::Large {
+            let base = one_at_a_time[0];
+            println!(
+                "  large: lockstep with direct convolutions vs one at a time with libtorch's (the default): {:.2}x (target >= 2.5: {})",
+                many / base,
+                verdict(many / base >= 2.5)
+            );
+        }
     }
 
     Ok(())
