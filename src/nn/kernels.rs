@@ -192,90 +192,68 @@ mod direct {
     use crate::nn::direct::DirectConv;
     use std::arch::x86_64::*;
 
-    /// Outputs of pixels `q..q + P`, channels `cb..cb + 16 * NB`.
-    ///
-    /// # Safety
-    /// AVX-512F; those pixels and channels exist, `xp` and `out` hold `c`'s buffers.
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    pub unsafe fn tile512<const P: usize, const NB: usize>(
-        c: &DirectConv,
-        xp: *const f32,
-        out: *mut f32,
-        q: usize,
-        cb: usize,
-    ) {
-        let (k, cin, cout) = (c.k, c.cin, c.cout);
-        let row = k * cin;
-        let at: [*const f32; P] = std::array::from_fn(|p| xp.add(c.at[q + p]));
-        let mut acc = [[_mm512_setzero_ps(); NB]; P];
-        for ky in 0..k {
-            let xo = ky * c.pw * cin;
-            let wk = c.packed.as_ptr().add(ky * row * cout + cb);
-            for j in 0..row {
-                let wv: [__m512; NB] =
-                    std::array::from_fn(|b| _mm512_loadu_ps(wk.add(j * cout + 16 * b)));
-                for p in 0..P {
-                    let xv = _mm512_set1_ps(*at[p].add(xo + j));
-                    for b in 0..NB {
-                        acc[p][b] = _mm512_fmadd_ps(wv[b], xv, acc[p][b]);
+    /// One tile function per vector width: the same loop, other intrinsics.
+    macro_rules! tile {
+        ($(#[$doc:meta])* $name:ident, $feature:literal, $v:ty, $lanes:literal,
+         $zero:ident, $load:ident, $set1:ident, $fmadd:ident, $add:ident, $max:ident, $store:ident) => {
+            $(#[$doc])*
+            #[target_feature(enable = $feature)]
+            #[inline]
+            pub unsafe fn $name<const P: usize, const NB: usize>(
+                c: &DirectConv,
+                xp: *const f32,
+                out: *mut f32,
+                q: usize,
+                cb: usize,
+            ) {
+                let (k, cin, cout) = (c.k, c.cin, c.cout);
+                let row = k * cin;
+                let at: [*const f32; P] = std::array::from_fn(|p| xp.add(c.at[q + p]));
+                let mut acc: [[$v; NB]; P] = [[$zero(); NB]; P];
+                for ky in 0..k {
+                    let xo = ky * c.pw * cin;
+                    let wk = c.packed.as_ptr().add(ky * row * cout + cb);
+                    for j in 0..row {
+                        let wv: [$v; NB] =
+                            std::array::from_fn(|b| $load(wk.add(j * cout + $lanes * b)));
+                        for p in 0..P {
+                            let xv = $set1(*at[p].add(xo + j));
+                            for b in 0..NB {
+                                acc[p][b] = $fmadd(wv[b], xv, acc[p][b]);
+                            }
+                        }
+                    }
+                }
+                let zero = $zero();
+                for b in 0..NB {
+                    let bv = $load(c.bias.as_ptr().add(cb + $lanes * b));
+                    for p in 0..P {
+                        let v = $add(acc[p][b], bv);
+                        $store(out.add((q + p) * cout + cb + $lanes * b), $max(v, zero));
                     }
                 }
             }
-        }
-        let zero = _mm512_setzero_ps();
-        for b in 0..NB {
-            let bv = _mm512_loadu_ps(c.bias.as_ptr().add(cb + 16 * b));
-            for p in 0..P {
-                let v = _mm512_add_ps(acc[p][b], bv);
-                _mm512_storeu_ps(
-                    out.add((q + p) * cout + cb + 16 * b),
-                    _mm512_max_ps(v, zero),
-                );
-            }
-        }
+        };
     }
 
-    /// As [`tile512`] with 8-lane blocks.
-    ///
-    /// # Safety
-    /// AVX2 and FMA; those pixels and channels exist, `xp` and `out` hold `c`'s buffers.
-    #[target_feature(enable = "avx2,fma")]
-    #[inline]
-    pub unsafe fn tile256<const P: usize, const NB: usize>(
-        c: &DirectConv,
-        xp: *const f32,
-        out: *mut f32,
-        q: usize,
-        cb: usize,
-    ) {
-        let (k, cin, cout) = (c.k, c.cin, c.cout);
-        let row = k * cin;
-        let at: [*const f32; P] = std::array::from_fn(|p| xp.add(c.at[q + p]));
-        let mut acc = [[_mm256_setzero_ps(); NB]; P];
-        for ky in 0..k {
-            let xo = ky * c.pw * cin;
-            let wk = c.packed.as_ptr().add(ky * row * cout + cb);
-            for j in 0..row {
-                let wv: [__m256; NB] =
-                    std::array::from_fn(|b| _mm256_loadu_ps(wk.add(j * cout + 8 * b)));
-                for p in 0..P {
-                    let xv = _mm256_set1_ps(*at[p].add(xo + j));
-                    for b in 0..NB {
-                        acc[p][b] = _mm256_fmadd_ps(wv[b], xv, acc[p][b]);
-                    }
-                }
-            }
-        }
-        let zero = _mm256_setzero_ps();
-        for b in 0..NB {
-            let bv = _mm256_loadu_ps(c.bias.as_ptr().add(cb + 8 * b));
-            for p in 0..P {
-                let v = _mm256_add_ps(acc[p][b], bv);
-                _mm256_storeu_ps(out.add((q + p) * cout + cb + 8 * b), _mm256_max_ps(v, zero));
-            }
-        }
-    }
+    tile!(
+        /// Outputs of pixels `q..q + P`, channels `cb..cb + 16 * NB`: one accumulator
+        /// each; per weight row the blocks are loaded once and each pixel's input
+        /// broadcast, one fused multiply-add per accumulator; then `+ bias`, ReLU.
+        ///
+        /// # Safety
+        /// AVX-512F; those pixels and channels exist, `xp` and `out` hold `c`'s buffers.
+        tile512, "avx512f", __m512, 16, _mm512_setzero_ps, _mm512_loadu_ps, _mm512_set1_ps,
+        _mm512_fmadd_ps, _mm512_add_ps, _mm512_max_ps, _mm512_storeu_ps
+    );
+    tile!(
+        /// As [`tile512`] with 8-lane blocks.
+        ///
+        /// # Safety
+        /// AVX2 and FMA; those pixels and channels exist, `xp` and `out` hold `c`'s buffers.
+        tile256, "avx2,fma", __m256, 8, _mm256_setzero_ps, _mm256_loadu_ps, _mm256_set1_ps,
+        _mm256_fmadd_ps, _mm256_add_ps, _mm256_max_ps, _mm256_storeu_ps
+    );
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -292,79 +270,62 @@ mod conv {
         pub w: usize,
     }
 
-    /// Outputs of pixels `x..x + P` of row `y`, channels `cb..cb + 16 * NB`.
-    ///
-    /// # Safety
-    /// AVX-512F; those pixels and channels exist in the buffers of `g`.
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    pub unsafe fn tile512<const P: usize, const NB: usize>(
-        g: &Geom,
-        y: usize,
-        x: usize,
-        cb: usize,
-    ) {
-        let (c, pw) = (g.c, g.w + 2);
-        let mut acc = [[_mm512_setzero_ps(); NB]; P];
-        for ky in 0..3 {
-            for kx in 0..3 {
-                let xrow = g.xp.add(((y + ky) * pw + x + kx) * c);
-                let wk = g.wp.add((ky * 3 + kx) * c * c + cb);
-                for i in 0..c {
-                    let wv: [__m512; NB] =
-                        std::array::from_fn(|b| _mm512_loadu_ps(wk.add(i * c + 16 * b)));
-                    for p in 0..P {
-                        let xv = _mm512_set1_ps(*xrow.add(p * c + i));
-                        for b in 0..NB {
-                            acc[p][b] = _mm512_fmadd_ps(wv[b], xv, acc[p][b]);
+    /// One tile function per vector width: the same loop, other intrinsics.
+    macro_rules! tile {
+        ($(#[$doc:meta])* $name:ident, $feature:literal, $v:ty, $lanes:literal,
+         $zero:ident, $load:ident, $set1:ident, $fmadd:ident, $store:ident) => {
+            $(#[$doc])*
+            #[target_feature(enable = $feature)]
+            #[inline]
+            pub unsafe fn $name<const P: usize, const NB: usize>(
+                g: &Geom,
+                y: usize,
+                x: usize,
+                cb: usize,
+            ) {
+                let (c, pw) = (g.c, g.w + 2);
+                let mut acc: [[$v; NB]; P] = [[$zero(); NB]; P];
+                for ky in 0..3 {
+                    for kx in 0..3 {
+                        let xrow = g.xp.add(((y + ky) * pw + x + kx) * c);
+                        let wk = g.wp.add((ky * 3 + kx) * c * c + cb);
+                        for i in 0..c {
+                            let wv: [$v; NB] =
+                                std::array::from_fn(|b| $load(wk.add(i * c + $lanes * b)));
+                            for p in 0..P {
+                                let xv = $set1(*xrow.add(p * c + i));
+                                for b in 0..NB {
+                                    acc[p][b] = $fmadd(wv[b], xv, acc[p][b]);
+                                }
+                            }
                         }
                     }
                 }
+                for p in 0..P {
+                    for b in 0..NB {
+                        $store(g.out.add((y * g.w + x + p) * c + cb + $lanes * b), acc[p][b]);
+                    }
+                }
             }
-        }
-        for p in 0..P {
-            for b in 0..NB {
-                _mm512_storeu_ps(g.out.add((y * g.w + x + p) * c + cb + 16 * b), acc[p][b]);
-            }
-        }
+        };
     }
 
-    /// As [`tile512`] with 8-lane blocks.
-    ///
-    /// # Safety
-    /// AVX2 and FMA; those pixels and channels exist in the buffers of `g`.
-    #[target_feature(enable = "avx2,fma")]
-    #[inline]
-    pub unsafe fn tile256<const P: usize, const NB: usize>(
-        g: &Geom,
-        y: usize,
-        x: usize,
-        cb: usize,
-    ) {
-        let (c, pw) = (g.c, g.w + 2);
-        let mut acc = [[_mm256_setzero_ps(); NB]; P];
-        for ky in 0..3 {
-            for kx in 0..3 {
-                let xrow = g.xp.add(((y + ky) * pw + x + kx) * c);
-                let wk = g.wp.add((ky * 3 + kx) * c * c + cb);
-                for i in 0..c {
-                    let wv: [__m256; NB] =
-                        std::array::from_fn(|b| _mm256_loadu_ps(wk.add(i * c + 8 * b)));
-                    for p in 0..P {
-                        let xv = _mm256_set1_ps(*xrow.add(p * c + i));
-                        for b in 0..NB {
-                            acc[p][b] = _mm256_fmadd_ps(wv[b], xv, acc[p][b]);
-                        }
-                    }
-                }
-            }
-        }
-        for p in 0..P {
-            for b in 0..NB {
-                _mm256_storeu_ps(g.out.add((y * g.w + x + p) * c + cb + 8 * b), acc[p][b]);
-            }
-        }
-    }
+    tile!(
+        /// Outputs of pixels `x..x + P` of row `y`, channels `cb..cb + 16 * NB`.
+        ///
+        /// # Safety
+        /// AVX-512F; those pixels and channels exist in the buffers of `g`.
+        tile512, "avx512f", __m512, 16, _mm512_setzero_ps, _mm512_loadu_ps, _mm512_set1_ps,
+        _mm512_fmadd_ps, _mm512_storeu_ps
+    );
+    tile!(
+        /// As [`tile512`] with 8-lane blocks.
+        ///
+        /// # Safety
+        /// AVX2 and FMA; those pixels and channels exist in the buffers of `g`.
+        tile256, "avx2,fma", __m256, 8, _mm256_setzero_ps, _mm256_loadu_ps, _mm256_set1_ps,
+        _mm256_fmadd_ps, _mm256_storeu_ps
+    );
 }
 
 #[cfg(target_arch = "x86_64")]
