@@ -1,5 +1,6 @@
 //! NEAT and HyperNEAT (thesis chapter 4) on hand-made genomes, the CPPN against
-//! hand-computed values, HyperNEAT solving 4 x 4, determinism across thread counts.
+//! hand-computed values, HyperNEAT solving 4 x 4, determinism across thread counts, the
+//! random-step movement on hand-made landscapes and worlds.
 
 use std::path::Path;
 
@@ -10,8 +11,14 @@ use deepga::rc::hyperneat::{
 use deepga::rc::neat::genome::{
     Activation, DistanceCoefficients, Genome, Innovations, LinkGene, NodeGene, NodeKind,
 };
-use deepga::rc::neat::run::{NeatConfig, RunState};
-use deepga::rc::neat::SheetNet;
+use std::collections::BTreeSet;
+
+use deepga::rc::agents::{play_world, AgentAction, RcAgent, WorldResult};
+use deepga::rc::neat::run::{landscape_agent, NeatConfig, RunState, ValueSheet};
+use deepga::rc::neat::{landscape_move_n, random_step_n, static_move_n, Movement, SheetNet};
+use deepga::rc::world::{Cell, Death, Move, Shape, StepOutcome, World};
+use rand::SeedableRng;
+use rand_xoshiro::Xoshiro256PlusPlus;
 
 fn node(id: u32, kind: NodeKind, activation: Activation) -> NodeGene {
     NodeGene {
@@ -251,8 +258,13 @@ fn run(cfg: &NeatConfig, seed: u64, gens: u32) -> RunState {
 
 #[test]
 fn runs_are_identical_on_one_and_two_threads() {
-    for name in ["exp1_neat04", "exp1_hyperneat"] {
+    for (name, movement) in [
+        ("exp1_neat04", Movement::Static),
+        ("exp1_neat04", Movement::RandomStep),
+        ("exp1_hyperneat", Movement::Static),
+    ] {
         let mut cfg = config(name);
+        cfg.movement = movement;
         cfg.neat.pop_size = 60;
         cfg.target_fitness = 4.1; // never stops early
         let one = rayon::ThreadPoolBuilder::new()
@@ -265,7 +277,12 @@ fn runs_are_identical_on_one_and_two_threads() {
             .unwrap();
         let a = one.install(|| run(&cfg, 7, 4));
         let b = two.install(|| run(&cfg, 7, 4));
-        assert_eq!(a, b, "{name}");
+        assert_eq!(a, b, "{name} {movement:?}");
+        if movement == Movement::RandomStep {
+            let mut s = cfg.clone();
+            s.movement = Movement::Static;
+            assert_ne!(a, run(&s, 7, 4), "the random steps change the run");
+        }
         assert_ne!(a, run(&cfg, 8, 4), "{name}: another seed differs");
     }
 }
@@ -299,8 +316,13 @@ fn out_of_range_world_size_is_one_clear_line() {
 
 #[test]
 fn a_run_resumed_from_its_json_checkpoint_equals_an_uninterrupted_one() {
-    for name in ["exp1_neat04", "exp1_hyperneat"] {
+    for (name, movement) in [
+        ("exp1_neat04", Movement::Static),
+        ("exp1_neat04", Movement::RandomStep),
+        ("exp1_hyperneat", Movement::Static),
+    ] {
         let mut cfg = config(name);
+        cfg.movement = movement;
         cfg.neat.pop_size = 40;
         cfg.target_fitness = 4.1;
         let table = cfg.dn_table().unwrap();
@@ -313,4 +335,174 @@ fn a_run_resumed_from_its_json_checkpoint_equals_an_uninterrupted_one() {
         }
         assert!(st == whole, "{name}: the resumed run differs");
     }
+}
+
+/// The destination of `mv` from `(x, y)`, which must stay on the `n x n` grid.
+fn dest(n: usize, x: usize, y: usize, mv: Move) -> (usize, usize) {
+    let (dx, dy) = mv.delta();
+    let (nx, ny) = (x as i32 + dx, y as i32 + dy);
+    assert!(
+        (0..n as i32).contains(&nx) && (0..n as i32).contains(&ny),
+        "{mv:?} from ({x}, {y}) leaves the {n} x {n} grid"
+    );
+    (nx as usize, ny as usize)
+}
+
+#[test]
+fn random_step_replaces_exactly_waiting_and_stuck_and_stays_on_the_grid() {
+    let n = 4;
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(5);
+    // A flat landscape: static movement is stuck everywhere; the random step reaches
+    // every on-grid cell of the 3 x 3 block around the agent (staying included), nothing else.
+    let flat = vec![0.5; n * n];
+    for (x, y) in [(0, 0), (3, 0), (1, 2), (3, 3), (0, 2)] {
+        assert_eq!(static_move_n(&flat, n, x, y), None);
+        let mut seen = BTreeSet::new();
+        for _ in 0..400 {
+            let mv = landscape_move_n(&flat, n, x, y, Movement::RandomStep, &mut rng).unwrap();
+            seen.insert(dest(n, x, y, mv));
+        }
+        let mut block = BTreeSet::new();
+        for nx in x.saturating_sub(1)..=(x + 1).min(n - 1) {
+            for ny in y.saturating_sub(1)..=(y + 1).min(n - 1) {
+                block.insert((nx, ny));
+            }
+        }
+        assert_eq!(seen, block, "from ({x}, {y})");
+    }
+    // A strictly higher neighbour: both rules take it, whatever the random numbers.
+    let mut hill = vec![0.0; n * n];
+    hill[2 * n + 2] = 1.0; // (2, 2)
+    for (x, y) in [(1, 1), (3, 3), (2, 1)] {
+        let s = static_move_n(&hill, n, x, y).unwrap();
+        assert_ne!(s, Move::Stay);
+        for _ in 0..50 {
+            let r = landscape_move_n(&hill, n, x, y, Movement::RandomStep, &mut rng);
+            assert_eq!(r, Some(s));
+        }
+    }
+    // Only the 5 x 5 ring is higher: static waits; the random step moves at random (the
+    // author's code has no waiting: it roams wherever no Moore neighbour is higher).
+    assert_eq!(static_move_n(&hill, n, 0, 0), Some(Move::Stay));
+    let moves: BTreeSet<_> = (0..100)
+        .map(|_| landscape_move_n(&hill, n, 0, 0, Movement::RandomStep, &mut rng).unwrap() as usize)
+        .collect();
+    assert!(moves.len() > 1, "{moves:?}");
+    // Static movement never draws a random number.
+    assert_eq!(
+        landscape_move_n(&flat, n, 1, 1, Movement::Static, &mut rng),
+        None
+    );
+    // The same seed gives the same steps, another seed other steps.
+    let steps = |seed| {
+        let mut r = Xoshiro256PlusPlus::seed_from_u64(seed);
+        (0..40)
+            .map(|_| random_step_n(&mut r, n, 1, 1))
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(steps(9), steps(9));
+    assert_ne!(steps(9), steps(10));
+}
+
+/// A hand-made 4 x 4 world: grass, a trap at (1, 1), the resource at (3, 3), start (0, 3).
+fn flat_world(shape: Shape) -> World {
+    let mut w = World::empty_sized(shape);
+    w.set(1, 1, Cell::Trap);
+    w.set(3, 3, Cell::Resource);
+    w.set_start(0, 3);
+    w
+}
+
+#[test]
+fn landscape_agent_random_steps_only_where_static_movement_would_not_climb() {
+    let mut cfg = config("exp1_neat04");
+    let table = cfg.dn_table().unwrap();
+    // The network's output is flat, so the landscape is the iota grid: the resource is
+    // +1, the trap -1, grass 0. From (0, 3) nothing is higher within 5 x 5 at first.
+    let net = ValueSheet(vec![0.0; 16]);
+    let world = flat_world(cfg.world.shape());
+    let mut agent = landscape_agent(&cfg, &table, &net, 1);
+    assert_eq!(
+        play_world(&mut agent, &mut world.clone(), 200, None),
+        WorldResult::Failed {
+            death: Death::Stuck,
+            age: 0
+        },
+        "static movement is stuck at the start"
+    );
+    cfg.movement = Movement::RandomStep;
+    let (mut random_steps, mut climbs, mut trap_deaths, mut completed) = (0, 0, 0, 0);
+    for seed in 0..200u64 {
+        let mut w = world.clone();
+        let mut agent = landscape_agent(&cfg, &table, &net, seed);
+        agent.reset();
+        let mut state = w.start_state();
+        loop {
+            let land = agent.landscape(&w, &state).to_vec();
+            let stat = static_move_n(&land, 4, state.x, state.y);
+            let AgentAction::Step(mv, act) = agent.act(&w, &state) else {
+                panic!("random-step movement is never stuck");
+            };
+            dest(4, state.x, state.y, mv);
+            match stat {
+                Some(m) if m != Move::Stay => {
+                    assert_eq!(mv, m, "a strictly higher neighbour is always climbed");
+                    climbs += 1;
+                }
+                _ => random_steps += 1,
+            }
+            match w.step(&mut state, mv, act, 200) {
+                StepOutcome::Continue => {}
+                StepOutcome::Completed => {
+                    completed += 1;
+                    break;
+                }
+                StepOutcome::Died(d) => {
+                    // The trap is not excluded from a random step (the author's rule).
+                    if d == Death::Trap {
+                        trap_deaths += 1;
+                    }
+                    break;
+                }
+            }
+        }
+    }
+    assert!(random_steps > 0 && climbs > 0 && completed > 0 && trap_deaths > 0);
+    // Deterministic per seed: the same agent seed plays the same path; seeds differ.
+    let path = |seed| {
+        let mut agent = landscape_agent(&cfg, &table, &net, seed);
+        let mut p = Vec::new();
+        let r = play_world(&mut agent, &mut world.clone(), 200, Some(&mut p));
+        (r, p)
+    };
+    assert_eq!(path(3), path(3));
+    assert!((0..20).any(|s| path(s) != path(3)));
+}
+
+#[test]
+fn chapter_4_configs_load_and_name_their_movement() {
+    let mut n = 0;
+    for e in std::fs::read_dir("configs/rc_task/neat").unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "toml") {
+            let c = NeatConfig::load(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            let random = p.to_string_lossy().ends_with("_random_step.toml");
+            let want = if random {
+                Movement::RandomStep
+            } else {
+                Movement::Static
+            };
+            assert_eq!(c.movement, want, "{}", p.display());
+            n += 1;
+        }
+    }
+    assert!(n >= 12);
+    // Static movement is the default and is left out of a written config.
+    let c = config("exp1_neat04");
+    assert!(!toml::to_string(&c).unwrap().contains("movement"));
+    let mut r = c.clone();
+    r.movement = Movement::RandomStep;
+    assert!(toml::to_string(&r)
+        .unwrap()
+        .contains("movement = \"random_step\""));
 }

@@ -8,8 +8,10 @@ use anyhow::{bail, Context, Result};
 use deepga::output::{create_new_dir as create_out_dir, write_atomic};
 use deepga::rc::hyperneat::{Substrate, WEIGHT_SCALE};
 use deepga::rc::neat::genome::Genome;
-use deepga::rc::neat::run::{sheet_of, Method, NeatConfig, RunState, ValueSheet};
-use deepga::rc::neat::{LandscapeAgent, NeatGenerationStats, SheetNet};
+use deepga::rc::neat::run::{
+    landscape_agent, robustness_roam_seed, sheet_of, Method, NeatConfig, RunState, ValueSheet,
+};
+use deepga::rc::neat::{NeatGenerationStats, SheetNet};
 use deepga::rc::render::{heatmap_n, hstack, save_png, substrate_image, world_image};
 use deepga::rc::robustness::{
     play_robustness_worlds_sized, robustness_world_sized, RobustnessReport,
@@ -135,7 +137,7 @@ fn robustness_by_width(f: &NeatFile, worlds: usize) -> Result<Vec<RobustnessRepo
     for w in 0..=3u8 {
         let pb = bar(worlds as u64, &format!("robustness w={w}"));
         let results = play_robustness_worlds_sized(
-            || LandscapeAgent::new(sheet.as_ref(), table, cfg.input, cfg.world.size),
+            || landscape_agent(cfg, &table, sheet.as_ref(), robustness_roam_seed(w)),
             worlds,
             w,
             shape,
@@ -577,7 +579,8 @@ pub fn cmd_picture(genome: &Path, seed: u64, width: u8, cell_px: u32, out: &Path
         deepga::rc::world::World::generate_sized(seed, width, cfg.world.shape())?
     };
     let n = cfg.world.size;
-    let mut agent = LandscapeAgent::new(sheet.as_ref(), table, cfg.input, n);
+    // The random steps of the Robustness Test at this width (its world 0 is the default).
+    let mut agent = landscape_agent(cfg, &table, sheet.as_ref(), robustness_roam_seed(width));
     let mut w2 = world.clone();
     let mut path = Vec::new();
     let res =

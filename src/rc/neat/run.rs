@@ -18,11 +18,12 @@ use crate::rc::dn::{DnTable, ObjectDn};
 use crate::rc::hyperneat::{CppnSettings, Substrate, CPPN_ACTIVATIONS};
 use crate::rc::neat::genome::{Activation, Genome};
 use crate::rc::neat::population::{NeatGenerationStats, NeatSettings, Population};
-use crate::rc::neat::{DirectSheet, InputMode, LandscapeAgent, SheetNet};
+use crate::rc::neat::{DirectSheet, InputMode, LandscapeAgent, Movement, SheetNet, ROAM};
 use crate::seed::derive_chain;
 
 const EVAL: u64 = 0x4E45_4154_4556_414C; // "NEATEVAL"
 const RANDOM: u64 = 0x4E45_4154_5241_4E44; // "NEATRAND"
+const ROBUSTNESS: u64 = 0x4E45_4154_524F_4255; // "NEATROBU"
 
 /// Which method evolves the landscape network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -63,6 +64,10 @@ pub struct NeatConfig {
     /// Relaxation passes of the direct NEAT network.
     #[serde(default = "twenty")]
     pub passes: usize,
+    /// Where no neighbour is higher: `static` (wait or stuck) or `random_step` (the
+    /// author's code). Left out of written configs when static.
+    #[serde(default, skip_serializing_if = "Movement::is_static")]
+    pub movement: Movement,
     pub neat: NeatSettings,
     #[serde(default)]
     pub cppn: CppnSettings,
@@ -214,10 +219,28 @@ pub fn sheet_of(cfg: &NeatConfig, g: &Genome) -> Box<dyn SheetNet> {
     }
 }
 
-/// Fitness of one sheet map on the evaluation seed.
+/// The config's landscape agent for `net`; `roam_seed` roots its random steps.
+pub fn landscape_agent<'a>(
+    cfg: &NeatConfig,
+    table: &DnTable,
+    net: &'a dyn SheetNet,
+    roam_seed: u64,
+) -> LandscapeAgent<'a> {
+    LandscapeAgent::new(net, *table, cfg.input, cfg.world.size)
+        .with_movement(cfg.movement, roam_seed)
+}
+
+/// The random-step root of the Robustness Test at river width `width` (the same for
+/// every genome, like the test's world list).
+pub fn robustness_roam_seed(width: u8) -> u64 {
+    derive_chain(ROAM, &[ROBUSTNESS, width as u64])
+}
+
+/// Fitness of one sheet map on the evaluation seed (random steps from
+/// `derive_chain(eval_seed, [ROAM])`).
 pub fn sheet_fitness(cfg: &NeatConfig, table: &DnTable, net: &dyn SheetNet, eval_seed: u64) -> f64 {
     let shape = cfg.world.shape();
-    let mut agent = LandscapeAgent::new(net, *table, cfg.input, cfg.world.size);
+    let mut agent = landscape_agent(cfg, table, net, derive_chain(eval_seed, &[ROAM]));
     fitness_sized(
         &mut agent,
         eval_seed,
