@@ -219,3 +219,81 @@ fn chapter_4_evolve_resume_robustness_picture_experiment_and_compare_run_end_to_
     assert_eq!(err.trim().lines().count(), 1, "{err}");
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn an_interrupted_chapter_4_experiment_resumes_to_the_same_tables() {
+    let cfg = "configs/rc_task/neat/exp1_neat04_random_step.toml";
+    let d = scratch("neat_exp_resume");
+    std::fs::create_dir_all(&d).unwrap();
+    let path = |s: &str| d.join(s).to_str().unwrap().to_string();
+    let common = [
+        "--max-generations",
+        "3",
+        "--robustness-worlds",
+        "20",
+        "--out",
+    ];
+    for name in ["whole", "cut"] {
+        let mut args = vec!["rc", "experiment", cfg, "--seeds", "3", "--seed", "1"];
+        args.extend(common);
+        let p = path(name);
+        args.push(&p);
+        let (ok, out) = deepga(&args);
+        assert!(ok, "{out}");
+    }
+    // Interrupt "cut": seed 3 never started, seed 2 stopped after its first generation
+    // (the checkpoint a one-generation run of seed 2 leaves), the tables not yet written.
+    let cut = d.join("cut");
+    for f in ["runs.csv", "robustness.csv", "table.md"] {
+        std::fs::remove_file(cut.join(f)).unwrap();
+    }
+    std::fs::remove_dir_all(cut.join("seed_3")).unwrap();
+    for f in ["result.json", "robustness.json", "best_genome.json"] {
+        std::fs::remove_file(cut.join("seed_2").join(f)).unwrap();
+    }
+    let mut args = vec!["rc", "evolve", cfg, "--seed", "2"];
+    args.extend([
+        "--max-generations",
+        "1",
+        "--robustness-worlds",
+        "20",
+        "--out",
+    ]);
+    let p = path("one");
+    args.push(&p);
+    let (ok, out) = deepga(&args);
+    assert!(ok, "{out}");
+    std::fs::copy(
+        d.join("one/checkpoint.json"),
+        cut.join("seed_2/checkpoint.json"),
+    )
+    .unwrap();
+    // `rc experiment` refuses the folder; `rc resume` finishes it.
+    let mut args = vec!["rc", "experiment", cfg, "--seeds", "3"];
+    args.extend(common);
+    let c = path("cut");
+    args.push(&c);
+    let (ok, _) = deepga(&args);
+    assert!(!ok);
+    let (ok, out) = deepga(&["rc", "resume", &c, "--robustness-worlds", "20"]);
+    assert!(ok && out.contains("seed 3:"), "{out}");
+    let read = |p: &str| std::fs::read_to_string(d.join(p)).unwrap();
+    for f in [
+        "runs.csv",
+        "robustness.csv",
+        "table.md",
+        "seed_2/history.csv",
+        "seed_3/history.csv",
+    ] {
+        assert_eq!(
+            read(&format!("whole/{f}")),
+            read(&format!("cut/{f}")),
+            "{f}"
+        );
+    }
+    // Resuming a finished experiment changes nothing.
+    let (ok, out) = deepga(&["rc", "resume", &c, "--robustness-worlds", "20"]);
+    assert!(ok, "{out}");
+    assert_eq!(read("whole/runs.csv"), read("cut/runs.csv"));
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -93,7 +93,8 @@ pub enum RcCommand {
         overrides: Overrides,
     },
     /// Continue an interrupted chapter-4 run (`rc evolve` with a NEAT/HyperNEAT config)
-    /// from DIR/checkpoint.json.
+    /// from DIR/checkpoint.json, or an interrupted chapter-4 `rc experiment` folder
+    /// (finished runs are kept, the interrupted one continues from its checkpoint).
     Resume {
         /// The run folder.
         dir: PathBuf,

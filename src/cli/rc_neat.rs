@@ -279,7 +279,25 @@ pub fn cmd_evolve(
     Ok(())
 }
 
-/// `rc resume DIR`: continues a chapter-4 run from its checkpoint.
+/// A finished run of an experiment folder (its `result.json` and `robustness.json`).
+fn read_finished_run(dir: &Path) -> Result<Option<(RunRow, Vec<RobustnessReport>)>> {
+    let (res, rob) = (dir.join("result.json"), dir.join("robustness.json"));
+    if !res.exists() || !rob.exists() {
+        return Ok(None);
+    }
+    let read = |p: &Path| {
+        std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))
+    };
+    let row: RunRow = serde_json::from_str(&read(&res)?)
+        .with_context(|| format!("{}: malformed", res.display()))?;
+    let reports: Vec<RobustnessReport> = serde_json::from_str(&read(&rob)?)
+        .with_context(|| format!("{}: malformed", rob.display()))?;
+    Ok(Some((row, reports)))
+}
+
+/// `rc resume DIR`: continues a chapter-4 run from its checkpoint, or an interrupted
+/// `rc experiment` folder (it has `experiment.json`) from its runs' results and
+/// checkpoints.
 pub fn cmd_resume(dir: &Path, worlds: usize) -> Result<()> {
     let cfg_path = dir.join("config.toml");
     let text = std::fs::read_to_string(&cfg_path)
@@ -289,6 +307,18 @@ pub fn cmd_resume(dir: &Path, worlds: usize) -> Result<()> {
     cfg.validate()?;
     // A process killed inside an atomic write left its temporary file behind.
     deepga::output::remove_stale_temps(dir)?;
+    let plan_path = dir.join(EXPERIMENT_FILE);
+    if plan_path.exists() {
+        let plan: ExperimentPlan = serde_json::from_str(&std::fs::read_to_string(&plan_path)?)
+            .with_context(|| format!("{}: malformed", plan_path.display()))?;
+        eprintln!(
+            "rc resume: experiment {} seeds {}..={}",
+            cfg.name,
+            plan.first,
+            plan.first + plan.seeds as u64 - 1
+        );
+        return run_experiment(&cfg, plan, dir, worlds);
+    }
     let ck = dir.join("checkpoint.json");
     let mut st: RunState = match std::fs::read_to_string(&ck) {
         Ok(t) => serde_json::from_str(&t)
@@ -348,25 +378,60 @@ pub fn cmd_experiment(
     });
     create_out_dir(&dir)?;
     write_atomic(&dir.join("config.toml"), toml::to_string(&cfg)?.as_bytes())?;
+    let plan = ExperimentPlan { first, seeds };
+    write_atomic(
+        &dir.join(EXPERIMENT_FILE),
+        serde_json::to_string_pretty(&plan)?.as_bytes(),
+    )?;
+    run_experiment(&cfg, plan, &dir, worlds)
+}
+
+/// What `rc experiment` was asked for (`experiment.json`, read by `rc resume`).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+struct ExperimentPlan {
+    first: u64,
+    seeds: usize,
+}
+
+/// The file that marks an experiment folder.
+const EXPERIMENT_FILE: &str = "experiment.json";
+
+/// Plays (or, after an interruption, finishes) the runs of an experiment folder and
+/// writes its tables. A run with a `result.json` is done and read back; one with a
+/// checkpoint continues from it; any other starts afresh.
+fn run_experiment(cfg: &NeatConfig, plan: ExperimentPlan, dir: &Path, worlds: usize) -> Result<()> {
+    let ExperimentPlan { first, seeds } = plan;
     let pb = bar(seeds as u64, "runs");
     let mut rows = Vec::new();
     let mut robs: Vec<Vec<RobustnessReport>> = Vec::new();
     for k in 0..seeds {
         let seed = first + k as u64;
         let run_dir = dir.join(format!("seed_{seed}"));
-        create_out_dir(&run_dir)?;
-        write_atomic(
-            &run_dir.join("config.toml"),
-            toml::to_string(&NeatConfig {
-                seed,
-                ..cfg.clone()
-            })?
-            .as_bytes(),
-        )?;
-        let mut st = RunState::new(&cfg, seed);
-        run_to_end(&cfg, &mut st, &run_dir, true)?;
-        let rob = finish_run(&cfg, &st, &run_dir, worlds)?;
-        let r = row_of(&st);
+        let (r, rob) = match read_finished_run(&run_dir)? {
+            Some(done) => done,
+            None => {
+                std::fs::create_dir_all(&run_dir)
+                    .with_context(|| format!("cannot create {}", run_dir.display()))?;
+                deepga::output::remove_stale_temps(&run_dir)?;
+                write_atomic(
+                    &run_dir.join("config.toml"),
+                    toml::to_string(&NeatConfig {
+                        seed,
+                        ..cfg.clone()
+                    })?
+                    .as_bytes(),
+                )?;
+                let ck = run_dir.join("checkpoint.json");
+                let mut st = match std::fs::read_to_string(&ck) {
+                    Ok(t) => serde_json::from_str(&t)
+                        .with_context(|| format!("{}: malformed checkpoint", ck.display()))?,
+                    Err(_) => RunState::new(cfg, seed),
+                };
+                run_to_end(cfg, &mut st, &run_dir, true)?;
+                let rob = finish_run(cfg, &st, &run_dir, worlds)?;
+                (row_of(&st), rob)
+            }
+        };
         pb.suspend(|| {
             println!(
                 "seed {seed}: solved = {} generations {} nodes {} links {} species age {} created {} robustness w0..3 {}",
