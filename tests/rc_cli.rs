@@ -275,7 +275,8 @@ fn an_interrupted_chapter_4_experiment_resumes_to_the_same_tables() {
     args.push(&c);
     let (ok, _) = deepga(&args);
     assert!(!ok);
-    let (ok, out) = deepga(&["rc", "resume", &c, "--robustness-worlds", "20"]);
+    // (It uses the experiment's 20 Robustness-Test worlds, not the flag's default.)
+    let (ok, out) = deepga(&["rc", "resume", &c]);
     assert!(ok && out.contains("seed 3:"), "{out}");
     let read = |p: &str| std::fs::read_to_string(d.join(p)).unwrap();
     for f in [

@@ -94,7 +94,8 @@ pub enum RcCommand {
     },
     /// Continue an interrupted chapter-4 run (`rc evolve` with a NEAT/HyperNEAT config)
     /// from DIR/checkpoint.json, or an interrupted chapter-4 `rc experiment` folder
-    /// (finished runs are kept, the interrupted one continues from its checkpoint).
+    /// (finished runs are kept, the interrupted one continues from its checkpoint, the
+    /// experiment's Robustness-Test worlds are used).
     Resume {
         /// The run folder.
         dir: PathBuf,

@@ -317,7 +317,8 @@ pub fn cmd_resume(dir: &Path, worlds: usize) -> Result<()> {
             plan.first,
             plan.first + plan.seeds as u64 - 1
         );
-        return run_experiment(&cfg, plan, dir, worlds);
+        // The experiment's own Robustness-Test size, whatever `--robustness-worlds` says.
+        return run_experiment(&cfg, plan, dir, plan.robustness_worlds);
     }
     let ck = dir.join("checkpoint.json");
     let mut st: RunState = match std::fs::read_to_string(&ck) {
@@ -378,7 +379,11 @@ pub fn cmd_experiment(
     });
     create_out_dir(&dir)?;
     write_atomic(&dir.join("config.toml"), toml::to_string(&cfg)?.as_bytes())?;
-    let plan = ExperimentPlan { first, seeds };
+    let plan = ExperimentPlan {
+        first,
+        seeds,
+        robustness_worlds: worlds,
+    };
     write_atomic(
         &dir.join(EXPERIMENT_FILE),
         serde_json::to_string_pretty(&plan)?.as_bytes(),
@@ -391,6 +396,8 @@ pub fn cmd_experiment(
 struct ExperimentPlan {
     first: u64,
     seeds: usize,
+    /// Robustness-Test worlds per river width (a resume uses the same).
+    robustness_worlds: usize,
 }
 
 /// The file that marks an experiment folder.
@@ -400,7 +407,7 @@ const EXPERIMENT_FILE: &str = "experiment.json";
 /// writes its tables. A run with a `result.json` is done and read back; one with a
 /// checkpoint continues from it; any other starts afresh.
 fn run_experiment(cfg: &NeatConfig, plan: ExperimentPlan, dir: &Path, worlds: usize) -> Result<()> {
-    let ExperimentPlan { first, seeds } = plan;
+    let ExperimentPlan { first, seeds, .. } = plan;
     let pb = bar(seeds as u64, "runs");
     let mut rows = Vec::new();
     let mut robs: Vec<Vec<RobustnessReport>> = Vec::new();
