@@ -8,8 +8,10 @@ use anyhow::{bail, Context, Result};
 use deepga::output::{create_new_dir as create_out_dir, write_atomic};
 use deepga::rc::hyperneat::{Substrate, WEIGHT_SCALE};
 use deepga::rc::neat::genome::Genome;
-use deepga::rc::neat::run::{sheet_of, Method, NeatConfig, RunState, ValueSheet};
-use deepga::rc::neat::{LandscapeAgent, NeatGenerationStats, SheetNet};
+use deepga::rc::neat::run::{
+    landscape_agent, robustness_roam_seed, sheet_of, Method, NeatConfig, RunState, ValueSheet,
+};
+use deepga::rc::neat::{NeatGenerationStats, SheetNet};
 use deepga::rc::render::{heatmap_n, hstack, save_png, substrate_image, world_image};
 use deepga::rc::robustness::{
     play_robustness_worlds_sized, robustness_world_sized, RobustnessReport,
@@ -135,7 +137,7 @@ fn robustness_by_width(f: &NeatFile, worlds: usize) -> Result<Vec<RobustnessRepo
     for w in 0..=3u8 {
         let pb = bar(worlds as u64, &format!("robustness w={w}"));
         let results = play_robustness_worlds_sized(
-            || LandscapeAgent::new(sheet.as_ref(), table, cfg.input, cfg.world.size),
+            || landscape_agent(cfg, &table, sheet.as_ref(), robustness_roam_seed(w)),
             worlds,
             w,
             shape,
@@ -277,7 +279,25 @@ pub fn cmd_evolve(
     Ok(())
 }
 
-/// `rc resume DIR`: continues a chapter-4 run from its checkpoint.
+/// A finished run of an experiment folder (its `result.json` and `robustness.json`).
+fn read_finished_run(dir: &Path) -> Result<Option<(RunRow, Vec<RobustnessReport>)>> {
+    let (res, rob) = (dir.join("result.json"), dir.join("robustness.json"));
+    if !res.exists() || !rob.exists() {
+        return Ok(None);
+    }
+    let read = |p: &Path| {
+        std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))
+    };
+    let row: RunRow = serde_json::from_str(&read(&res)?)
+        .with_context(|| format!("{}: malformed", res.display()))?;
+    let reports: Vec<RobustnessReport> = serde_json::from_str(&read(&rob)?)
+        .with_context(|| format!("{}: malformed", rob.display()))?;
+    Ok(Some((row, reports)))
+}
+
+/// `rc resume DIR`: continues a chapter-4 run from its checkpoint, or an interrupted
+/// `rc experiment` folder (it has `experiment.json`) from its runs' results and
+/// checkpoints.
 pub fn cmd_resume(dir: &Path, worlds: usize) -> Result<()> {
     let cfg_path = dir.join("config.toml");
     let text = std::fs::read_to_string(&cfg_path)
@@ -287,6 +307,19 @@ pub fn cmd_resume(dir: &Path, worlds: usize) -> Result<()> {
     cfg.validate()?;
     // A process killed inside an atomic write left its temporary file behind.
     deepga::output::remove_stale_temps(dir)?;
+    let plan_path = dir.join(EXPERIMENT_FILE);
+    if plan_path.exists() {
+        let plan: ExperimentPlan = serde_json::from_str(&std::fs::read_to_string(&plan_path)?)
+            .with_context(|| format!("{}: malformed", plan_path.display()))?;
+        eprintln!(
+            "rc resume: experiment {} seeds {}..={}",
+            cfg.name,
+            plan.first,
+            plan.first + plan.seeds as u64 - 1
+        );
+        // The experiment's own Robustness-Test size, whatever `--robustness-worlds` says.
+        return run_experiment(&cfg, plan, dir, plan.robustness_worlds);
+    }
     let ck = dir.join("checkpoint.json");
     let mut st: RunState = match std::fs::read_to_string(&ck) {
         Ok(t) => serde_json::from_str(&t)
@@ -346,25 +379,66 @@ pub fn cmd_experiment(
     });
     create_out_dir(&dir)?;
     write_atomic(&dir.join("config.toml"), toml::to_string(&cfg)?.as_bytes())?;
+    let plan = ExperimentPlan {
+        first,
+        seeds,
+        robustness_worlds: worlds,
+    };
+    write_atomic(
+        &dir.join(EXPERIMENT_FILE),
+        serde_json::to_string_pretty(&plan)?.as_bytes(),
+    )?;
+    run_experiment(&cfg, plan, &dir, worlds)
+}
+
+/// What `rc experiment` was asked for (`experiment.json`, read by `rc resume`).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+struct ExperimentPlan {
+    first: u64,
+    seeds: usize,
+    /// Robustness-Test worlds per river width (a resume uses the same).
+    robustness_worlds: usize,
+}
+
+/// The file that marks an experiment folder.
+const EXPERIMENT_FILE: &str = "experiment.json";
+
+/// Plays (or, after an interruption, finishes) the runs of an experiment folder and
+/// writes its tables. A run with a `result.json` is done and read back; one with a
+/// checkpoint continues from it; any other starts afresh.
+fn run_experiment(cfg: &NeatConfig, plan: ExperimentPlan, dir: &Path, worlds: usize) -> Result<()> {
+    let ExperimentPlan { first, seeds, .. } = plan;
     let pb = bar(seeds as u64, "runs");
     let mut rows = Vec::new();
     let mut robs: Vec<Vec<RobustnessReport>> = Vec::new();
     for k in 0..seeds {
         let seed = first + k as u64;
         let run_dir = dir.join(format!("seed_{seed}"));
-        create_out_dir(&run_dir)?;
-        write_atomic(
-            &run_dir.join("config.toml"),
-            toml::to_string(&NeatConfig {
-                seed,
-                ..cfg.clone()
-            })?
-            .as_bytes(),
-        )?;
-        let mut st = RunState::new(&cfg, seed);
-        run_to_end(&cfg, &mut st, &run_dir, true)?;
-        let rob = finish_run(&cfg, &st, &run_dir, worlds)?;
-        let r = row_of(&st);
+        let (r, rob) = match read_finished_run(&run_dir)? {
+            Some(done) => done,
+            None => {
+                std::fs::create_dir_all(&run_dir)
+                    .with_context(|| format!("cannot create {}", run_dir.display()))?;
+                deepga::output::remove_stale_temps(&run_dir)?;
+                write_atomic(
+                    &run_dir.join("config.toml"),
+                    toml::to_string(&NeatConfig {
+                        seed,
+                        ..cfg.clone()
+                    })?
+                    .as_bytes(),
+                )?;
+                let ck = run_dir.join("checkpoint.json");
+                let mut st = match std::fs::read_to_string(&ck) {
+                    Ok(t) => serde_json::from_str(&t)
+                        .with_context(|| format!("{}: malformed checkpoint", ck.display()))?,
+                    Err(_) => RunState::new(cfg, seed),
+                };
+                run_to_end(cfg, &mut st, &run_dir, true)?;
+                let rob = finish_run(cfg, &st, &run_dir, worlds)?;
+                (row_of(&st), rob)
+            }
+        };
         pb.suspend(|| {
             println!(
                 "seed {seed}: solved = {} generations {} nodes {} links {} species age {} created {} robustness w0..3 {}",
@@ -577,7 +651,8 @@ pub fn cmd_picture(genome: &Path, seed: u64, width: u8, cell_px: u32, out: &Path
         deepga::rc::world::World::generate_sized(seed, width, cfg.world.shape())?
     };
     let n = cfg.world.size;
-    let mut agent = LandscapeAgent::new(sheet.as_ref(), table, cfg.input, n);
+    // The random steps of the Robustness Test at this width (its world 0 is the default).
+    let mut agent = landscape_agent(cfg, &table, sheet.as_ref(), robustness_roam_seed(width));
     let mut w2 = world.clone();
     let mut path = Vec::new();
     let res =
