@@ -144,6 +144,36 @@ fn view(buf: &[f32], offset: usize, shape: &[usize]) -> Result<Tensor, NetError>
     Ok(t)
 }
 
+/// Runs `f` from the maps of `o` into a new tensor of `shape` (both contiguous f32 of
+/// the same size, checked): how the Rust recurrent kernels read and write libtorch's
+/// feature maps without copies.
+fn on_maps(
+    o: &Tensor,
+    shape: [usize; 4],
+    f: impl FnOnce(&[f32], &mut [f32]),
+) -> Result<Tensor, NetError> {
+    let len: usize = shape.iter().product();
+    let o = o.f_contiguous()?;
+    let dims = shape.map(|d| d as i64);
+    let out = Tensor::f_empty(dims, (Kind::Float, Device::Cpu))?;
+    if o.numel() != len || out.numel() != len || o.kind() != Kind::Float {
+        return Err(NetError::Invalid(
+            "recurrent layer: unexpected feature-map shape".into(),
+        ));
+    }
+    // SAFETY: `o` and `out` are contiguous f32 CPU tensors of exactly `len` elements
+    // (checked above), alive until the end of this function; `out` was just allocated,
+    // so nothing else reads or writes it while the slices live.
+    let (o_s, out_s) = unsafe {
+        (
+            std::slice::from_raw_parts(o.data_ptr() as *const f32, len),
+            std::slice::from_raw_parts_mut(out.data_ptr() as *mut f32, len),
+        )
+    };
+    f(o_s, out_s);
+    Ok(out)
+}
+
 impl Network {
     /// A network for `batch` inputs at a time, parameters zeroed. Sets the calling
     /// thread's libtorch to one OpenMP thread: deepga parallelises across workers, and
@@ -380,39 +410,21 @@ impl Network {
                 Ok(p)
             }
             RecurrentImpl::Fused => {
-                let len = n * g.spec.out * g.out_h * g.out_w;
-                let o = o.f_contiguous()?;
-                let out = Tensor::f_empty(
-                    [n as i64, g.spec.out as i64, g.out_h as i64, g.out_w as i64],
-                    (Kind::Float, Device::Cpu),
-                )?;
-                if o.numel() != len || out.numel() != len || o.kind() != Kind::Float {
-                    return Err(NetError::Invalid(
-                        "recurrent layer: unexpected feature-map shape".into(),
-                    ));
-                }
-                // SAFETY: `o` and `out` are contiguous f32 CPU tensors of exactly `len`
-                // elements (checked above), alive until the end of this block; `out` was
-                // just allocated, so nothing else reads or writes it while the slices live.
-                let (o_s, out_s) = unsafe {
-                    (
-                        std::slice::from_raw_parts(o.data_ptr() as *const f32, len),
-                        std::slice::from_raw_parts_mut(out.data_ptr() as *mut f32, len),
-                    )
-                };
                 let kernel = &self.params[self.rec_offset..self.rec_offset + g.spec.out * 9];
-                recurrence(
-                    o_s,
-                    kernel,
-                    n * g.spec.out,
-                    g.spec.out,
-                    g.out_h,
-                    g.out_w,
-                    limit,
-                    &mut self.rec.scratch,
-                    out_s,
-                );
-                Ok(out)
+                let scratch = &mut self.rec.scratch;
+                on_maps(o, [n, g.spec.out, g.out_h, g.out_w], |o_s, out_s| {
+                    recurrence(
+                        o_s,
+                        kernel,
+                        n * g.spec.out,
+                        g.spec.out,
+                        g.out_h,
+                        g.out_w,
+                        limit,
+                        scratch,
+                        out_s,
+                    )
+                })
             }
         }
     }
@@ -437,7 +449,6 @@ impl Network {
         };
         let counts = (variant == Recurrent::Evolvable).then_some(&self.counts[..]);
         let k = self.rec_iters.min(limit);
-        let shape = [1, c as i64, g.out_h as i64, g.out_w as i64];
         match self.cfg.recurrent_impl {
             RecurrentImpl::Libtorch => {
                 let w = self
@@ -471,30 +482,15 @@ impl Network {
                 Ok(r.f_relu()?)
             }
             RecurrentImpl::Fused => {
-                let len = c * g.out_h * g.out_w;
-                let o = o.f_contiguous()?;
-                let out = Tensor::f_empty(shape, (Kind::Float, Device::Cpu))?;
-                if o.numel() != len || out.numel() != len || o.kind() != Kind::Float {
-                    return Err(NetError::Invalid(
-                        "recurrent layer: unexpected feature-map shape".into(),
-                    ));
-                }
-                // SAFETY: as in `recurrent`: contiguous f32 CPU tensors of `len` elements,
-                // `out` freshly allocated and not otherwise accessed while the slices live.
-                let (o_s, out_s) = unsafe {
-                    (
-                        std::slice::from_raw_parts(o.data_ptr() as *const f32, len),
-                        std::slice::from_raw_parts_mut(out.data_ptr() as *mut f32, len),
-                    )
-                };
                 let weight = &self.params[self.rec_offset..self.rec_offset + c * c * 9];
                 let extra = &self.params[self.rec_extra..self.rec_extra + c];
                 let full = self
                     .full
                     .as_mut()
                     .ok_or_else(|| NetError::Invalid("no recurrent buffers".into()))?;
-                full.run(rule, o_s, weight, extra, counts, k, out_s);
-                Ok(out)
+                on_maps(o, [1, c, g.out_h, g.out_w], |o_s, out_s| {
+                    full.run(rule, o_s, weight, extra, counts, k, out_s)
+                })
             }
         }
     }
