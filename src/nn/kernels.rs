@@ -30,89 +30,66 @@ pub unsafe fn recurrence_avx2(
     super::recurrence::recurrence_body(o, kernel, planes, channels, h, w, iters, scratch, out);
 }
 
-/// The full 3 x 3 convolution of [`super::recurrence::conv3x3`] with AVX-512F: tiles of
-/// `P` pixels of a row by `NB` blocks of 16 output channels, one accumulator each; for
-/// each `(ky, kx, in)` in order, the weights' blocks are loaded once and each pixel's
-/// input broadcast, and one fused multiply-add per accumulator continues the sum. Every
-/// output is therefore the portable path's chain of `mul_add`s, bit for bit.
-///
-/// # Safety
-/// The CPU must support AVX-512F, `c % 16 == 0`, and the slices must hold at least
-/// `(h + 2) * (w + 2) * c` (`xp`), `9 * c * c` (`wp`) and `h * w * c` (`out`) floats.
+/// A driver of the full 3 x 3 convolution over one tile function: the channels in
+/// blocks of two (or one) vectors, each row in tiles of `$p` pixels (then single ones).
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-pub unsafe fn conv3x3_avx512(
-    xp: &[f32],
-    wp: &[f32],
-    c: usize,
-    h: usize,
-    w: usize,
-    out: &mut [f32],
-) {
-    let g = conv::Geom {
-        xp: xp.as_ptr(),
-        wp: wp.as_ptr(),
-        out: out.as_mut_ptr(),
-        c,
-        w,
-    };
-    let mut cb = 0;
-    while cb < c {
-        let two = c - cb >= 32;
-        for y in 0..h {
-            let mut x = 0;
-            while x < w {
-                let p = if w - x >= 7 { 7 } else { 1 };
-                // SAFETY (every call): pixels x..x + p of row y and channels
-                // cb..cb + 16 * NB exist (p <= w - x, NB blocks fit in c - cb).
-                match (p, two) {
-                    (7, true) => conv::tile512::<7, 2>(&g, y, x, cb),
-                    (7, false) => conv::tile512::<7, 1>(&g, y, x, cb),
-                    (_, true) => conv::tile512::<1, 2>(&g, y, x, cb),
-                    (_, false) => conv::tile512::<1, 1>(&g, y, x, cb),
+macro_rules! conv3x3_driver {
+    ($(#[$doc:meta])* $name:ident, $feature:literal, $tile:ident, $lanes:literal, $p:literal) => {
+        $(#[$doc])*
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = $feature)]
+        pub unsafe fn $name(xp: &[f32], wp: &[f32], c: usize, h: usize, w: usize, out: &mut [f32]) {
+            let g = conv::Geom {
+                xp: xp.as_ptr(),
+                wp: wp.as_ptr(),
+                out: out.as_mut_ptr(),
+                c,
+                w,
+            };
+            let mut cb = 0;
+            while cb < c {
+                let two = c - cb >= 2 * $lanes;
+                for y in 0..h {
+                    let mut x = 0;
+                    while x < w {
+                        let p = if w - x >= $p { $p } else { 1 };
+                        // SAFETY (every call): pixels x..x + p of row y and channels
+                        // cb..cb + lanes * NB exist (p <= w - x, NB blocks fit in c - cb).
+                        match (p, two) {
+                            ($p, true) => conv::$tile::<$p, 2>(&g, y, x, cb),
+                            ($p, false) => conv::$tile::<$p, 1>(&g, y, x, cb),
+                            (_, true) => conv::$tile::<1, 2>(&g, y, x, cb),
+                            (_, false) => conv::$tile::<1, 1>(&g, y, x, cb),
+                        }
+                        x += p;
+                    }
                 }
-                x += p;
+                cb += if two { 2 * $lanes } else { $lanes };
             }
         }
-        cb += if two { 32 } else { 16 };
-    }
+    };
 }
 
-/// As [`conv3x3_avx512`] with AVX2 and FMA: 8 lanes, tiles of 5 pixels by 2 blocks.
-///
-/// # Safety
-/// The CPU must support AVX2 and FMA, `c % 8 == 0`, and the slices must hold the sizes
-/// of [`conv3x3_avx512`].
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-pub unsafe fn conv3x3_avx2(xp: &[f32], wp: &[f32], c: usize, h: usize, w: usize, out: &mut [f32]) {
-    let g = conv::Geom {
-        xp: xp.as_ptr(),
-        wp: wp.as_ptr(),
-        out: out.as_mut_ptr(),
-        c,
-        w,
-    };
-    let mut cb = 0;
-    while cb < c {
-        let two = c - cb >= 16;
-        for y in 0..h {
-            let mut x = 0;
-            while x < w {
-                let p = if w - x >= 5 { 5 } else { 1 };
-                // SAFETY (every call): as in `conv3x3_avx512`, with blocks of 8.
-                match (p, two) {
-                    (5, true) => conv::tile256::<5, 2>(&g, y, x, cb),
-                    (5, false) => conv::tile256::<5, 1>(&g, y, x, cb),
-                    (_, true) => conv::tile256::<1, 2>(&g, y, x, cb),
-                    (_, false) => conv::tile256::<1, 1>(&g, y, x, cb),
-                }
-                x += p;
-            }
-        }
-        cb += if two { 16 } else { 8 };
-    }
-}
+conv3x3_driver!(
+    /// The full 3 x 3 convolution of [`super::recurrence::conv3x3`] with AVX-512F: tiles
+    /// of 7 pixels of a row by 2 blocks of 16 output channels, one accumulator each; for
+    /// each `(ky, kx, in)` in order, the weights' blocks are loaded once and each pixel's
+    /// input broadcast, and one fused multiply-add per accumulator continues the sum.
+    /// Every output is therefore the portable path's chain of `mul_add`s, bit for bit.
+    ///
+    /// # Safety
+    /// The CPU must support AVX-512F, `c % 16 == 0`, and the slices must hold at least
+    /// `(h + 2) * (w + 2) * c` (`xp`), `9 * c * c` (`wp`) and `h * w * c` (`out`) floats.
+    conv3x3_avx512, "avx512f", tile512, 16, 7
+);
+conv3x3_driver!(
+    /// As [`conv3x3_avx512`] with AVX2 and FMA: 8 lanes, tiles of 5 pixels by 2 blocks.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2 and FMA, `c % 8 == 0`, and the slices must hold the
+    /// sizes of [`conv3x3_avx512`].
+    conv3x3_avx2, "avx2,fma", tile256, 8, 5
+);
 
 /// Picks the `direct::tile` instance for `$p` pixels by `$nb` channel blocks.
 #[cfg(target_arch = "x86_64")]
