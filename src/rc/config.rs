@@ -183,7 +183,9 @@ pub struct ExperimentConfig {
     pub base_dir: PathBuf,
 }
 
-fn range<T: std::fmt::Display>(
+/// `Ok` when `ok`, else the out-of-range error for `key` (also used by the chapter-4
+/// configs).
+pub(crate) fn range<T: std::fmt::Display>(
     key: &'static str,
     value: T,
     ok: bool,

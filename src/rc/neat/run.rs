@@ -13,7 +13,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::rc::agents::{fitness_sized, AgentParams, DnParams};
-use crate::rc::config::{AgentFile, ConfigError, WorldConfig};
+use crate::rc::config::{range, AgentFile, ConfigError, WorldConfig};
 use crate::rc::dn::{DnTable, ObjectDn};
 use crate::rc::hyperneat::{CppnSettings, Substrate, CPPN_ACTIVATIONS};
 use crate::rc::neat::genome::{Activation, Genome};
@@ -85,23 +85,6 @@ fn twenty() -> usize {
     20
 }
 
-fn bad(
-    key: &'static str,
-    value: impl ToString,
-    ok: bool,
-    expected: &'static str,
-) -> Result<(), ConfigError> {
-    if ok {
-        Ok(())
-    } else {
-        Err(ConfigError::OutOfRange {
-            key,
-            value: value.to_string(),
-            expected,
-        })
-    }
-}
-
 impl NeatConfig {
     /// Reads, parses and validates.
     pub fn load(path: &Path) -> Result<NeatConfig, ConfigError> {
@@ -122,26 +105,26 @@ impl NeatConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.world.validate()?;
         let s = &self.neat;
-        bad(
+        range(
             "neat.pop_size",
             s.pop_size,
             (2..=100_000).contains(&s.pop_size),
             "2..=100000",
         )?;
-        bad(
+        range(
             "max_generations",
             self.max_generations,
             self.max_generations >= 1,
             ">= 1",
         )?;
-        bad(
+        range(
             "fitness_runs",
             self.fitness_runs,
             (1..=1000).contains(&self.fitness_runs),
             "1..=1000",
         )?;
-        bad("repeats", self.repeats, self.repeats >= 1, ">= 1")?;
-        bad(
+        range("repeats", self.repeats, self.repeats >= 1, ">= 1")?;
+        range(
             "neat.survival_thresh",
             s.survival_thresh,
             s.survival_thresh > 0.0 && s.survival_thresh <= 1.0,
@@ -156,9 +139,9 @@ impl NeatConfig {
             ("neat.mutate_add_link_prob", s.mutate_add_link_prob),
             ("neat.recur_prob", s.recur_prob),
         ] {
-            bad(k, v, (0.0..=1.0).contains(&v), "a probability in 0..=1")?;
+            range(k, v, (0.0..=1.0).contains(&v), "a probability in 0..=1")?;
         }
-        bad(
+        range(
             "neat.hidden_activations",
             s.hidden_activations.len(),
             !s.hidden_activations.is_empty(),
