@@ -316,6 +316,18 @@ pub struct StudyReport {
     pub charts: Vec<PathBuf>,
 }
 
+impl StudyReport {
+    /// The report of a study stopped (Ctrl-C) after the runs `done`: no table, no charts.
+    fn stopped(done: Vec<(PlannedRun, Action)>) -> Self {
+        Self {
+            runs: done,
+            stopped: true,
+            table: None,
+            charts: Vec::new(),
+        }
+    }
+}
+
 /// Runs a plan: every run in plan order (`on_run` is told each one before it starts),
 /// then the table and the plots over the results tree. A stop request (Ctrl-C) ends
 /// the study after the current run's checkpoint, without the report.
@@ -332,24 +344,14 @@ pub fn run_study(
     let n = planned.len();
     for (i, (run, act)) in planned.into_iter().zip(actions).enumerate() {
         if crate::ga::stop_requested() {
-            return Ok(StudyReport {
-                runs: done,
-                stopped: true,
-                table: None,
-                charts: Vec::new(),
-            });
+            return Ok(StudyReport::stopped(done));
         }
         on_run(i, n, &run, act);
         run_one(&run, act, opts)?;
         done.push((run, act));
     }
     if crate::ga::stop_requested() {
-        return Ok(StudyReport {
-            runs: done,
-            stopped: true,
-            table: None,
-            charts: Vec::new(),
-        });
+        return Ok(StudyReport::stopped(done));
     }
     let out = plan.results.join("report");
     clear_report(&out)?;
