@@ -243,6 +243,94 @@ fn cppn_weights_match_hand_computed_values() {
     assert!((out[1] - ss(sub.weight(0, 1))).abs() < 1e-12);
 }
 
+/// A CPPN with every hidden activation, deltas wired in, and optionally a cycle.
+fn rich_cppn(deltas: bool, cycle: bool) -> Genome {
+    let inputs = if deltas { 7 } else { 5 };
+    let mut nodes = vec![node(0, NodeKind::Bias, Activation::Identity)];
+    for i in 1..inputs {
+        nodes.push(node(i, NodeKind::Input, Activation::Identity));
+    }
+    let out = inputs;
+    nodes.push(node(out, NodeKind::Output, Activation::SignedSigmoid));
+    let hidden = [
+        Activation::Sigmoid,
+        Activation::Sine,
+        Activation::Gaussian,
+        Activation::Linear,
+    ];
+    for (h, &a) in hidden.iter().enumerate() {
+        nodes.push(node(out + 1 + h as u32, NodeKind::Hidden, a));
+    }
+    let mut links = Vec::new();
+    let mut innovation = 0;
+    let mut add = |from: u32, to: u32, weight: f64| {
+        links.push(link(innovation, from, to, weight));
+        innovation += 1;
+    };
+    // Every input into every hidden node, hidden nodes in a chain, all into the output.
+    for h in 0..4u32 {
+        for i in 0..inputs {
+            add(
+                i,
+                out + 1 + h,
+                0.7 * (i as f64 + 1.0) * (-1.0f64).powi((i + h) as i32),
+            );
+        }
+        if h > 0 {
+            add(out + h, out + 1 + h, 1.3 - 0.4 * h as f64);
+        }
+        add(out + 1 + h, out, 1.1 * (h as f64 - 1.5));
+    }
+    add(1, out, 0.9);
+    if cycle {
+        add(out + 4, out + 1, 0.5);
+    }
+    Genome { nodes, links }
+}
+
+#[test]
+fn the_batched_substrate_query_equals_one_query_per_link_bit_for_bit() {
+    for (deltas, delta_sign, weak_links, cycle) in [
+        (true, DeltaSign::Code, WeakLinks::Drop, false),
+        (true, DeltaSign::Thesis, WeakLinks::Keep, false),
+        (false, DeltaSign::Code, WeakLinks::Drop, false),
+        (true, DeltaSign::Code, WeakLinks::Drop, true),
+    ] {
+        let s = CppnSettings {
+            deltas,
+            delta_sign,
+            weak_links,
+        };
+        let cppn = rich_cppn(deltas, cycle);
+        let net = cppn.network();
+        assert_eq!(net.is_acyclic(), !cycle);
+        let n = 5;
+        let sub = Substrate::build(&cppn, &s, n);
+        let n2 = n * n;
+        let (mut values, mut out) = (Vec::new(), [0.0]);
+        let mut links = 0;
+        for o in 0..n2 {
+            let (x2, y2) = (coordinate(o % n, n), coordinate(o / n, n));
+            let mut column: Vec<f64> = (0..n2)
+                .map(|i| {
+                    let (x1, y1) = (coordinate(i % n, n), coordinate(i / n, n));
+                    net.activate(&cppn_input(&s, x1, y1, x2, y2), 20, &mut values, &mut out);
+                    raw_weight(out[0], weak_links)
+                })
+                .collect();
+            if weak_links == WeakLinks::Drop {
+                normalise_node(&mut column);
+            }
+            for (i, &c) in column.iter().enumerate() {
+                assert_eq!(sub.weight(i, o).to_bits(), c.to_bits(), "link {i} -> {o}");
+                links += (c != 0.0) as usize;
+            }
+        }
+        // The genome is not degenerate: some links kept, some dropped.
+        assert!(links > n2 && (weak_links == WeakLinks::Keep || links < n2 * n2));
+    }
+}
+
 fn config(name: &str) -> NeatConfig {
     NeatConfig::load(Path::new(&format!("configs/rc_task/neat/{name}.toml"))).unwrap()
 }

@@ -89,12 +89,17 @@ pub fn coordinate(i: usize, n: usize) -> f64 {
 pub fn cppn_input(s: &CppnSettings, x1: f64, y1: f64, x2: f64, y2: f64) -> Vec<f64> {
     let mut v = vec![CPPN_BIAS, x1, y1, x2, y2];
     if s.deltas {
-        match s.delta_sign {
-            DeltaSign::Code => v.extend([x2 - x1, y2 - y1]),
-            DeltaSign::Thesis => v.extend([x1 - x2, y1 - y2]),
-        }
+        v.extend(deltas(s.delta_sign, x1, y1, x2, y2));
     }
     v
+}
+
+/// The delta inputs `dx, dy` of the link `(x1, y1) -> (x2, y2)`.
+fn deltas(sign: DeltaSign, x1: f64, y1: f64, x2: f64, y2: f64) -> [f64; 2] {
+    match sign {
+        DeltaSign::Code => [x2 - x1, y2 - y1],
+        DeltaSign::Thesis => [x1 - x2, y1 - y2],
+    }
 }
 
 /// The weight of one link from the CPPN output `o` before normalisation.
@@ -139,21 +144,37 @@ pub struct Substrate {
 }
 
 impl Substrate {
-    /// Queries `cppn` for every link.
+    /// Queries `cppn` for every link: the `N^2` links into one output node at a time,
+    /// as one batch ([`Network::activate_batch`]: the same bits as one query per link).
     pub fn build(cppn: &Genome, settings: &CppnSettings, n: usize) -> Substrate {
         let net = cppn.network();
         let n2 = n * n;
+        let k = settings.inputs();
         let mut w = vec![0.0; n2 * n2];
         let mut values = Vec::new();
-        let mut out = [0.0];
         let mut column = vec![0.0; n2];
+        // Input rows (`cppn_input`'s order); the source cells' rows never change.
+        let mut inputs = vec![0.0; k * n2];
+        inputs[..n2].fill(CPPN_BIAS);
+        for i in 0..n2 {
+            inputs[n2 + i] = coordinate(i % n, n);
+            inputs[2 * n2 + i] = coordinate(i / n, n);
+        }
         for o in 0..n2 {
             let (x2, y2) = (coordinate(o % n, n), coordinate(o / n, n));
-            for (i, c) in column.iter_mut().enumerate() {
-                let (x1, y1) = (coordinate(i % n, n), coordinate(i / n, n));
-                let input = cppn_input(settings, x1, y1, x2, y2);
-                net.activate(&input, CPPN_PASSES, &mut values, &mut out);
-                *c = raw_weight(out[0], settings.weak_links);
+            inputs[3 * n2..4 * n2].fill(x2);
+            inputs[4 * n2..5 * n2].fill(y2);
+            if settings.deltas {
+                for i in 0..n2 {
+                    let (x1, y1) = (inputs[n2 + i], inputs[2 * n2 + i]);
+                    let [dx, dy] = deltas(settings.delta_sign, x1, y1, x2, y2);
+                    inputs[5 * n2 + i] = dx;
+                    inputs[6 * n2 + i] = dy;
+                }
+            }
+            net.activate_batch(&inputs, n2, CPPN_PASSES, &mut values, &mut column);
+            for c in column.iter_mut() {
+                *c = raw_weight(*c, settings.weak_links);
             }
             if settings.weak_links == WeakLinks::Drop {
                 normalise_node(&mut column);

@@ -628,6 +628,62 @@ impl Network {
         }
     }
 
+    /// [`Network::activate`] for `b` input vectors at once, with the same bits: input
+    /// `j` of vector `k` is `inputs[j * b + k]`, output `o` of vector `k` is written to
+    /// `out[o * b + k]`. `values` is scratch.
+    ///
+    /// An acyclic network is evaluated node by node over the whole batch (each sum in
+    /// the same order as [`Network::activate`]'s, from the same neutral element, so
+    /// every vector gets exactly the bits of its own call); HyperNEAT queries the CPPN
+    /// for the `N^2` links of an output node this way, without an allocation per link.
+    pub fn activate_batch(
+        &self,
+        inputs: &[f64],
+        b: usize,
+        passes: usize,
+        values: &mut Vec<f64>,
+        out: &mut [f64],
+    ) {
+        let n = self.act.len();
+        let Some((order, _)) = self.order.as_ref().filter(|(_, depth)| *depth <= passes) else {
+            // A recurrent (or too deep) network: vector by vector.
+            let mut one = vec![0.0; self.inputs];
+            let mut res = vec![0.0; self.outputs.len()];
+            for k in 0..b {
+                for (j, v) in one.iter_mut().enumerate() {
+                    *v = inputs[j * b + k];
+                }
+                self.activate(&one, passes, values, &mut res);
+                for (o, &r) in res.iter().enumerate() {
+                    out[o * b + k] = r;
+                }
+            }
+            return;
+        };
+        // `f64`'s `Sum` folds from its neutral element (-0.0 in today's std); use the
+        // same one so that an empty or all-zero sum keeps its sign.
+        let neutral: f64 = std::iter::empty::<f64>().sum();
+        values.clear();
+        values.resize((n + 1) * b, 0.0);
+        values[..self.inputs * b].copy_from_slice(&inputs[..self.inputs * b]);
+        let (nodes, acc) = values.split_at_mut(n * b);
+        for &i in order {
+            acc.fill(neutral);
+            for &(f, w) in &self.incoming[i] {
+                for (a, &v) in acc.iter_mut().zip(&nodes[f * b..(f + 1) * b]) {
+                    *a += w * v;
+                }
+            }
+            let act = self.act[i];
+            for (d, &a) in nodes[i * b..(i + 1) * b].iter_mut().zip(acc.iter()) {
+                *d = act.apply(a);
+            }
+        }
+        for (o, &i) in self.outputs.iter().enumerate() {
+            out[o * b..(o + 1) * b].copy_from_slice(&nodes[i * b..(i + 1) * b]);
+        }
+    }
+
     /// `passes` synchronous updates of every non-input node, from `values`.
     fn relax_values(&self, values: &mut [f64], passes: usize) {
         let mut next = values.to_vec();
