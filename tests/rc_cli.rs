@@ -121,10 +121,23 @@ fn robustness_and_picture_commands_run_on_the_shipped_genome() {
 
 #[test]
 fn chapter_4_evolve_resume_robustness_picture_experiment_and_compare_run_end_to_end() {
-    let cfg = "configs/rc_task/neat/exp1_hyperneat.toml";
     let d = scratch("neat");
-    std::fs::create_dir_all(&d).unwrap();
+    std::fs::create_dir_all(d.join("dn")).unwrap();
     let path = |s: &str| d.join(s).to_str().unwrap().to_string();
+    // The config and its DN in a folder of their own, removed once the runs started.
+    std::fs::copy(
+        "configs/rc_task/pre_evolved_dn.json",
+        d.join("dn/pre_evolved_dn.json"),
+    )
+    .unwrap();
+    let shipped = std::fs::read_to_string("configs/rc_task/neat/exp1_hyperneat.toml").unwrap();
+    assert!(shipped.contains("dn = \"../pre_evolved_dn.json\""));
+    std::fs::write(
+        d.join("hyperneat.toml"),
+        shipped.replace("../pre_evolved_dn.json", "dn/pre_evolved_dn.json"),
+    )
+    .unwrap();
+    let cfg = &path("hyperneat.toml");
     // Three generations in one go ...
     let (ok, out) = deepga(&[
         "rc",
@@ -162,10 +175,13 @@ fn chapter_4_evolve_resume_robustness_picture_experiment_and_compare_run_end_to_
         c.replace("max_generations = 1", "max_generations = 3"),
     )
     .unwrap();
-    let (ok, out) = deepga(&["rc", "resume", &path("part"), "--robustness-worlds", "20"]);
+    // The run folder carries its DN: moved, and with the DN file gone, it resumes.
+    std::fs::remove_dir_all(d.join("dn")).unwrap();
+    std::fs::rename(d.join("part"), d.join("moved")).unwrap();
+    let (ok, out) = deepga(&["rc", "resume", &path("moved"), "--robustness-worlds", "20"]);
     assert!(ok, "{out}");
     let h = |p: &str| std::fs::read_to_string(d.join(p).join("history.csv")).unwrap();
-    assert_eq!(h("whole"), h("part"));
+    assert_eq!(h("whole"), h("moved"));
     assert_eq!(h("whole").lines().count(), 4);
     // The champion file plays the Robustness Test at every width and draws a picture.
     let best = path("whole/best_genome.json");
@@ -178,7 +194,13 @@ fn chapter_4_evolve_resume_robustness_picture_experiment_and_compare_run_end_to_
     assert!(ok, "{out}");
     let img = image::open(d.join("p.png")).unwrap();
     assert!(img.width() > 2 * img.height(), "three panels side by side");
-    // Two experiments and their comparison.
+    // Two experiments (from the config, whose DN file is back) and their comparison.
+    std::fs::create_dir_all(d.join("dn")).unwrap();
+    std::fs::copy(
+        "configs/rc_task/pre_evolved_dn.json",
+        d.join("dn/pre_evolved_dn.json"),
+    )
+    .unwrap();
     for (name, seed) in [("ea", "1"), ("eb", "11")] {
         let (ok, out) = deepga(&[
             "rc",

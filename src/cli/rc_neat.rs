@@ -47,6 +47,8 @@ pub fn load(path: &Path, size: Option<usize>, max_generations: Option<u32>) -> R
         cfg.dn = std::fs::canonicalize(&p)
             .with_context(|| format!("dn = {}: not found", p.display()))?;
     }
+    // The run's files carry the DN itself; `dn` stays as the record of where it came from.
+    cfg.embed_dn()?;
     Ok(cfg)
 }
 

@@ -12,9 +12,9 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::rc::agents::{fitness_sized, AgentParams, DnParams};
+use crate::rc::agents::{fitness_sized, DnParams};
 use crate::rc::config::{range, AgentFile, ConfigError, WorldConfig};
-use crate::rc::dn::{DnTable, ObjectDn};
+use crate::rc::dn::{DnTable, ObjectDn, OBJECT_DN_WEIGHTS};
 use crate::rc::hyperneat::{CppnSettings, Substrate, CPPN_ACTIVATIONS};
 use crate::rc::neat::genome::{Activation, Genome};
 use crate::rc::neat::population::{NeatGenerationStats, NeatSettings, Population};
@@ -71,8 +71,21 @@ pub struct NeatConfig {
     pub neat: NeatSettings,
     #[serde(default)]
     pub cppn: CppnSettings,
+    /// A copy of the DN the `dn` file held when the run started. Run folders and
+    /// champion files carry it, so they resume and replay on any machine, wherever the
+    /// file is; when present it is used instead of `dn`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dn_copy: Option<DnCopy>,
     #[serde(skip)]
     pub base_dir: PathBuf,
+}
+
+/// The fixed Object DN of a chapter-4 run: its weights and its threshold.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DnCopy {
+    pub weights: Vec<f32>,
+    pub threshold: f32,
 }
 
 fn ten() -> usize {
@@ -150,33 +163,56 @@ impl NeatConfig {
         Ok(())
     }
 
-    /// The DN table of the configured genome file.
+    /// The DN table: of [`NeatConfig::dn_copy`] if the config has one, else of the
+    /// configured genome file.
     pub fn dn_table(&self) -> Result<DnTable, ConfigError> {
-        let path = if self.dn.is_absolute() {
+        let copy = match &self.dn_copy {
+            Some(c) => c.clone(),
+            None => self.read_dn()?,
+        };
+        let dn = ObjectDn::new(&copy.weights).ok_or_else(|| ConfigError::Parse {
+            path: self.dn_path(),
+            message: format!(
+                "dn_copy: needs the Object DN's 44 weights, has {}",
+                copy.weights.len()
+            ),
+        })?;
+        Ok(DnTable::from_object(&dn, copy.threshold))
+    }
+
+    /// Reads the DN of the `dn` file into [`NeatConfig::dn_copy`] (done when a run
+    /// starts, so that the run's files carry it).
+    pub fn embed_dn(&mut self) -> Result<(), ConfigError> {
+        self.dn_copy = Some(self.read_dn()?);
+        Ok(())
+    }
+
+    fn dn_path(&self) -> PathBuf {
+        if self.dn.is_absolute() {
             self.dn.clone()
         } else {
             self.base_dir.join(&self.dn)
-        };
+        }
+    }
+
+    fn read_dn(&self) -> Result<DnCopy, ConfigError> {
+        let path = self.dn_path();
         let f = AgentFile::load(&path)?;
-        dn_table_of(&f.agent).ok_or_else(|| ConfigError::Parse {
-            path,
-            message: "dn: needs an Object DN (44 weights)".into(),
-        })
+        match &f.agent.dn {
+            DnParams::Object { weights } if weights.len() == OBJECT_DN_WEIGHTS => Ok(DnCopy {
+                weights: weights.clone(),
+                threshold: f.agent.settings.dn_threshold,
+            }),
+            _ => Err(ConfigError::Parse {
+                path,
+                message: "dn: needs an Object DN (44 weights)".into(),
+            }),
+        }
     }
 
     /// The CPPN settings' activations (for the config's neat section in HyperNEAT).
     pub fn default_cppn_activations() -> Vec<Activation> {
         CPPN_ACTIVATIONS.to_vec()
-    }
-}
-
-fn dn_table_of(a: &AgentParams) -> Option<DnTable> {
-    match &a.dn {
-        DnParams::Object { weights } => Some(DnTable::from_object(
-            &ObjectDn::new(weights)?,
-            a.settings.dn_threshold,
-        )),
-        DnParams::Pixel { .. } => None,
     }
 }
 
