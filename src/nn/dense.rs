@@ -91,6 +91,104 @@ impl Dense<'_> {
     }
 }
 
+/// A layer's weights transposed to `inputs x outputs`, for [`Dense::apply_sparse`].
+pub fn transpose(d: &Dense, wt: &mut Vec<f32>) {
+    let (n, k) = (d.outputs, d.inputs);
+    wt.resize(n * k, 0.0);
+    // Blocks of B x B: both sides stay in L1, the writes run along rows.
+    const B: usize = 16;
+    for t0 in (0..k).step_by(B) {
+        for j0 in (0..n).step_by(B) {
+            for t in t0..(t0 + B).min(k) {
+                let j1 = (j0 + B).min(n);
+                for (j, v) in (j0..j1).zip(&mut wt[t * n + j0..t * n + j1]) {
+                    *v = d.weight[j * k + t];
+                }
+            }
+        }
+    }
+}
+
+impl Dense<'_> {
+    /// [`Dense::apply`] for one input `x`, from the weights transposed by [`transpose`],
+    /// reading only the weights of the inputs that are not zero (the maps after a ReLU
+    /// are about half zeros, and one input's pass is bound by reading the weights).
+    ///
+    /// The same bits as [`Dense::apply`]: each lane sum takes the same products in the
+    /// same order, less those with a zero input, and adding such a product (an exact
+    /// zero, for finite weights) leaves a lane sum unchanged; a lane sum starts at +0
+    /// and only an underflow below 1e-45 could make it -0, where the sign of a zero
+    /// could differ (no value, comparison or action can).
+    ///
+    /// # Panics
+    /// If a slice is shorter than the dimensions say.
+    pub fn apply_sparse(&self, wt: &[f32], x: &[f32], y: &mut [f32]) {
+        let (n, k) = (self.outputs, self.inputs);
+        assert!(wt.len() >= n * k && x.len() >= k && y.len() >= n && self.bias.len() >= n);
+        SPARSE_ACC.with(|acc| {
+            let mut acc = acc.borrow_mut();
+            acc.clear();
+            acc.resize(L * n, 0.0);
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx512f")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                // SAFETY: the CPU supports AVX-512F and FMA (checked just above); the
+                // body is safe code.
+                unsafe { sparse_sums_avx512(wt, x, n, k, &mut acc) };
+            } else {
+                sparse_sums(wt, x, n, k, &mut acc);
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            sparse_sums(wt, x, n, k, &mut acc);
+            let k8 = k - k % L;
+            for (j, out) in y[..n].iter_mut().enumerate() {
+                let mut r = reduce(std::array::from_fn(|l| acc[l * n + j]));
+                for t in k8..k {
+                    r = x[t].mul_add(wt[t * n + j], r);
+                }
+                *out = finish(r, self.bias[j], self.relu);
+            }
+        });
+    }
+}
+
+thread_local! {
+    /// The lane sums of [`Dense::apply_sparse`], `[lane][output]` (grown once).
+    static SPARSE_ACC: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Lane sums `acc[l * n + j]` over the non-zero inputs `t < k - k % 8`, `l = t % 8`.
+#[inline(always)]
+fn sparse_sums_body(wt: &[f32], x: &[f32], n: usize, k: usize, acc: &mut [f32]) {
+    let k8 = k - k % L;
+    for (t, &v) in x[..k8].iter().enumerate() {
+        if v != 0.0 {
+            let l = t % L;
+            let lane = &mut acc[l * n..(l + 1) * n];
+            for (a, &w) in lane.iter_mut().zip(&wt[t * n..(t + 1) * n]) {
+                *a = v.mul_add(w, *a);
+            }
+        }
+    }
+}
+
+/// [`sparse_sums_body`] with `mul_add` in software where there is no FMA unit.
+fn sparse_sums(wt: &[f32], x: &[f32], n: usize, k: usize, acc: &mut [f32]) {
+    sparse_sums_body(wt, x, n, k, acc);
+}
+
+/// [`sparse_sums_body`] compiled for AVX-512F and FMA (the same operations: `mul_add`
+/// is a correctly rounded fused multiply-add either way).
+///
+/// # Safety
+/// The CPU must support AVX-512F and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+unsafe fn sparse_sums_avx512(wt: &[f32], x: &[f32], n: usize, k: usize, acc: &mut [f32]) {
+    sparse_sums_body(wt, x, n, k, acc);
+}
+
 /// The portable path: `m` inputs `a`, outputs `c`.
 fn portable(d: &Dense, a: &[f32], m: usize, c: &mut [f32]) {
     let (b, bias, n, k, relu) = (d.weight, d.bias, d.outputs, d.inputs, d.relu);
@@ -220,6 +318,51 @@ mod tests {
             let cr = run(m, n, k, true, false);
             assert!(cr.iter().zip(&c).all(|(r, x)| *r == x.max(0.0)));
         }
+    }
+
+    #[test]
+    fn the_sparse_pass_equals_the_dense_one_bit_for_bit() {
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<u32>>();
+        for &(_, n, k) in &SHAPES {
+            for relu in [false, true] {
+                // Inputs after a ReLU: about half of them zero, some of them -0.
+                let mut x = random(4 * k, 7);
+                for (t, v) in x.iter_mut().enumerate() {
+                    if *v < 0.0 {
+                        *v = if t % 3 == 0 { -0.0 } else { 0.0 };
+                    }
+                }
+                let (b, bias) = (random(n * k, 8), random(n, 9));
+                let d = dense(&b, &bias, n, k, relu);
+                let mut wt = Vec::new();
+                transpose(&d, &mut wt);
+                let mut batch = vec![0f32; 4 * n];
+                d.apply(&x, 4, &mut batch);
+                for i in 0..4 {
+                    let xi = &x[i * k..(i + 1) * k];
+                    let (mut sparse, mut one, mut portable) =
+                        (vec![0f32; n], vec![0f32; n], vec![0f32; n]);
+                    d.apply_sparse(&wt, xi, &mut sparse);
+                    d.apply(xi, 1, &mut one);
+                    d.apply_on(Path::Portable, xi, 1, &mut portable);
+                    assert_eq!(bits(&sparse), bits(&one), "n={n} k={k} relu={relu}");
+                    assert_eq!(bits(&sparse), bits(&portable), "n={n} k={k}");
+                    assert_eq!(
+                        bits(&sparse),
+                        bits(&batch[i * n..(i + 1) * n]),
+                        "n={n} k={k}"
+                    );
+                }
+            }
+        }
+        // All zero: the bias alone.
+        let (b, bias) = (random(18 * 512, 10), random(18, 11));
+        let d = dense(&b, &bias, 18, 512, false);
+        let mut wt = Vec::new();
+        transpose(&d, &mut wt);
+        let mut y = vec![0f32; 18];
+        d.apply_sparse(&wt, &[0.0; 512], &mut y);
+        assert_eq!(bits(&y), bits(&bias));
     }
 
     #[test]

@@ -115,7 +115,15 @@ pub struct Network {
     /// Flattened last-conv features and hidden units of each input of the batch.
     flat: Vec<f32>,
     hidden: Vec<f32>,
+    /// The first fully connected layer's weights transposed, for one input's pass
+    /// ([`Dense::apply_sparse`]); rebuilt after the parameters change.
+    fc1_t: Vec<f32>,
+    fc1_t_stale: bool,
 }
+
+/// Weights of a first fully connected layer from which one input's pass reads only
+/// the non-zero features' weights (both nets' layers: 1.6 M and 4.0 M weights).
+const SPARSE_FC_MIN: usize = 1 << 20;
 
 /// Scratch of the fused recurrence (padded o and two padded ping-pong maps).
 struct RecBuffers {
@@ -246,6 +254,8 @@ impl Network {
             ],
             flat: vec![0.0; batch * flat],
             hidden: vec![0.0; batch * hid],
+            fc1_t: Vec::new(),
+            fc1_t_stale: true,
             convs,
             rec_w,
             rec_iters: layout::recurrent_iters(cfg, io),
@@ -311,6 +321,7 @@ impl Network {
 
     /// The `direct` convolutions repack their weights before the next forward pass.
     fn weights_changed(&mut self) {
+        self.fc1_t_stale = true;
         if let Some(d) = self.direct.as_mut() {
             d.stale = true;
         }
@@ -570,7 +581,18 @@ impl Network {
             outputs,
             relu,
         };
-        layer(w1, b1, k1, n1, true).apply(&self.flat, n, &mut self.hidden);
+        let fc1 = layer(w1, b1, k1, n1, true);
+        if n == 1 && n1 * k1 >= SPARSE_FC_MIN {
+            // One input reads the whole weight matrix for one use: read only the
+            // weights of its non-zero features (the same bits).
+            if self.fc1_t_stale {
+                dense::transpose(&fc1, &mut self.fc1_t);
+                self.fc1_t_stale = false;
+            }
+            fc1.apply_sparse(&self.fc1_t, &self.flat[..k1], &mut self.hidden);
+        } else {
+            fc1.apply(&self.flat, n, &mut self.hidden);
+        }
         layer(w2, b2, k2, n2, false).apply(&self.hidden, n, &mut self.out);
         Ok(())
     }

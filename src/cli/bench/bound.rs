@@ -1,7 +1,9 @@
 //! The physical lower bound of an agent step: the emulator's 4 raw frames, plus reading
 //! the fully connected weights once at this core's measured bandwidth for a buffer that
 //! size, plus the convolutions' multiply-adds at the measured peak FMA rate. The bench
-//! reports each network's measured step (agent step + batch-1 forward) against it.
+//! reports each network's measured step (agent step + batch-1 forward) against it. A
+//! batch-1 pass reads only the fc weights of the non-zero features
+//! (`Dense::apply_sparse`), so a measured step can beat this bound.
 use super::{time, Row};
 use anyhow::Result;
 use deepga::atari::ale::AleBuilder;
@@ -72,13 +74,33 @@ fn stream_secs(bytes: usize) -> Result<f64> {
     Ok(us * 1e-6)
 }
 
+/// One network's bound per agent step, in microseconds, by part.
+#[derive(Debug, Clone)]
+pub struct Bound {
+    pub cfg: NetConfig,
+    /// The emulator's 4 raw frames.
+    pub raw: f64,
+    /// Reading the fully connected weights once.
+    pub stream: f64,
+    /// The convolutions at the peak FMA rate.
+    pub conv: f64,
+}
+
+impl Bound {
+    /// The bound of one step of each of `lanes` episodes played in lockstep, per
+    /// episode: the weights are read once for the whole batch.
+    pub fn per_lane(&self, lanes: usize) -> f64 {
+        self.raw + self.stream / lanes as f64 + self.conv
+    }
+}
+
 /// Rows and lines for the bound of each network; `measured` are (net, step + forward us).
 pub fn section(
     game: &str,
     steps: usize,
     measured: &[(NetConfig, f64)],
     rows: &mut Vec<Row>,
-) -> Result<()> {
+) -> Result<Vec<Bound>> {
     let probe = AtariEnv::new(game, AtariSettings::default())?;
     let [c, h, w] = probe.obs_shape();
     let io = IoShape {
@@ -97,6 +119,10 @@ pub fn section(
         "physical bound per step: raw emulator (4 frames) {raw:.0} us; peak FMA rate {:.1} G multiply-adds/s per core",
         peak * 1e-9
     );
+    println!(
+        "  (the bound reads all fc weights; a batch-1 pass reads only those of the non-zero features, about half, so a step can pass it)"
+    );
+    let mut bounds = Vec::new();
     for (cfg, step_us) in measured {
         let l = layout(cfg, io);
         let fc_bytes: usize = l
@@ -123,6 +149,12 @@ pub fn section(
             micros: *step_us,
             note: format!("bound {bound:.0} us ({:.0} %)", 100.0 * bound / step_us),
         });
+        bounds.push(Bound {
+            cfg: cfg.clone(),
+            raw,
+            stream: stream_us,
+            conv: conv_us,
+        });
     }
-    Ok(())
+    Ok(bounds)
 }

@@ -563,7 +563,12 @@ fn speed_targets(opts: &BenchOptions, fwd: &[f64], e2e: &[f64], rows: &mut Vec<R
 }
 
 /// Validation in lockstep against one episode at a time, with a bit-for-bit check.
-fn lockstep_section(opts: &BenchOptions, cfgs: &[NetConfig], rows: &mut Vec<Row>) -> Result<()> {
+fn lockstep_section(
+    opts: &BenchOptions,
+    cfgs: &[NetConfig],
+    bounds: &[bound::Bound],
+    rows: &mut Vec<Row>,
+) -> Result<()> {
     // Lockstep validation: one individual's episodes with batched forward passes.
     let lanes = deepga::config::DEFAULT_LOCKSTEP;
     let mut one_at_a_time = Vec::new();
@@ -595,6 +600,22 @@ fn lockstep_section(opts: &BenchOptions, cfgs: &[NetConfig], rows: &mut Vec<Row>
                 many / base,
                 verdict(many / base >= 2.5)
             );
+            // What the hardware allows: a lockstep step at its bound (the weights read
+            // once per batch), against the same one-at-a-time figure.
+            if let Some(b) = bounds
+                .iter()
+                .find(|b| b.cfg.arch == Arch::Large && b.cfg.recurrent == Recurrent::None)
+            {
+                let bound_fps = 4e6 / b.per_lane(lanes);
+                println!(
+                    "  large: lockstep bound {bound_fps:.0} f/s per core (raw {:.0} + fc read {:.0} / {lanes} + conv {:.0} us per step) = {:.2}x one at a time; measured {:.0} % of it",
+                    b.raw,
+                    b.stream,
+                    b.conv,
+                    bound_fps / base,
+                    100.0 * many / bound_fps
+                );
+            }
         }
     }
 
@@ -652,8 +673,8 @@ pub fn run(opts: &BenchOptions) -> Result<Vec<Row>> {
     if !opts.cluster_only {
         let parts = components(opts, &mut rows)?;
         let measured = end_to_end_section(opts, &parts, &mut rows)?;
-        bound::section(&opts.game, opts.steps, &measured, &mut rows)?;
-        lockstep_section(opts, &parts.cfgs, &mut rows)?;
+        let bounds = bound::section(&opts.game, opts.steps, &measured, &mut rows)?;
+        lockstep_section(opts, &parts.cfgs, &bounds, &mut rows)?;
         rc_section(opts, &mut rows)?;
     }
     match &opts.redis {
