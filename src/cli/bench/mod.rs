@@ -359,10 +359,37 @@ fn components(opts: &BenchOptions, rows: &mut Vec<Row>) -> Result<Parts> {
             Ok(())
         })? / m as f64;
     }
+    // One input's pass reads only the weights of its non-zero features: half of them,
+    // as after a ReLU.
+    let d = deepga::nn::dense::Dense {
+        weight: &w,
+        bias: &bias,
+        inputs: k,
+        outputs: n,
+        relu: true,
+    };
+    let mut wt = Vec::new();
+    let t0 = Instant::now();
+    deepga::nn::dense::transpose(&d, &mut wt);
+    let transpose_us = t0.elapsed().as_secs_f64() * 1e6;
+    let half: Vec<f32> = (0..k).map(|i| if i % 2 == 0 { 0.5 } else { 0.0 }).collect();
+    let sparse_us = time(opts.forwards.max(7), || {
+        d.apply_sparse(&wt, &half, &mut y[..n]);
+        Ok(())
+    })?;
     rows.push(Row {
         component: "large fc layer per input, batch 1".into(),
         micros: fc_us[0],
         note: String::new(),
+    });
+    rows.push(Row {
+        component: "large fc layer, batch 1, half the features zero".into(),
+        micros: sparse_us,
+        note: format!(
+            "{:.2}x cheaper; transposing its weights {:.1} ms",
+            fc_us[0] / sparse_us,
+            transpose_us / 1e3
+        ),
     });
     rows.push(Row {
         component: format!("large fc layer per input, batch {lanes}"),
