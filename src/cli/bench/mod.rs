@@ -345,22 +345,6 @@ fn components(opts: &BenchOptions, rows: &mut Vec<Row>) -> Result<Parts> {
         .map(|i| ((i * 7) % 13) as f32 * 0.1)
         .collect();
     let mut y = vec![0f32; lanes * n];
-    let mut fc_us = [0f64; 2];
-    for (slot, m) in [(0usize, 1usize), (1, lanes)] {
-        fc_us[slot] = time(opts.forwards.max(7), || {
-            let d = deepga::nn::dense::Dense {
-                weight: &w,
-                bias: &bias,
-                inputs: k,
-                outputs: n,
-                relu: true,
-            };
-            d.apply(&x, m, &mut y);
-            Ok(())
-        })? / m as f64;
-    }
-    // One input's pass reads only the weights of its non-zero features: half of them,
-    // as after a ReLU.
     let d = deepga::nn::dense::Dense {
         weight: &w,
         bias: &bias,
@@ -368,6 +352,15 @@ fn components(opts: &BenchOptions, rows: &mut Vec<Row>) -> Result<Parts> {
         outputs: n,
         relu: true,
     };
+    let mut fc_us = [0f64; 2];
+    for (slot, m) in [(0usize, 1usize), (1, lanes)] {
+        fc_us[slot] = time(opts.forwards.max(7), || {
+            d.apply(&x, m, &mut y);
+            Ok(())
+        })? / m as f64;
+    }
+    // One input's pass reads only the weights of its non-zero features: half of them,
+    // as after a ReLU.
     let mut wt = Vec::new();
     let t0 = Instant::now();
     deepga::nn::dense::transpose(&d, &mut wt);
