@@ -231,6 +231,17 @@ fn chapter_4_evolve_resume_robustness_picture_experiment_and_compare_run_end_to_
         ok && out.contains("Welch") && out.contains("species created"),
         "{out}"
     );
+    // Relative folders are named as given.
+    let rel = std::process::Command::new(env!("CARGO_BIN_EXE_deepga"))
+        .args(["rc", "compare", "ea", "eb"])
+        .current_dir(&d)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&rel.stdout);
+    assert!(
+        rel.status.success() && text.contains("| ea |") && !text.contains("/ea"),
+        "{text}"
+    );
     // A world size out of range is one line naming the key and the range.
     let (ok, err) = deepga(&["rc", "evolve", cfg, "--size", "21", "--out", &path("bad")]);
     assert!(!ok);

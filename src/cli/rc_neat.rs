@@ -565,11 +565,12 @@ pub fn cmd_compare(dirs: &[PathBuf], out: Option<PathBuf>) -> Result<()> {
                 .and_then(|p| p.file_name())
                 .map(|s| s.to_string_lossy().to_string())
                 .unwrap_or_default();
-            Ok((
-                format!("{parent}/{name}"),
-                read_runs(d)?,
-                read_robustness(d)?,
-            ))
+            let label = if parent.is_empty() {
+                name
+            } else {
+                format!("{parent}/{name}")
+            };
+            Ok((label, read_runs(d)?, read_robustness(d)?))
         })
         .collect::<Result<_>>()?;
     let m = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
