@@ -179,9 +179,9 @@ int ale_screen_grayscale(void* p, unsigned char* out, size_t cap) {
     const auto& screen = h->ale.getScreen();
     size_t n = screen.height() * screen.width();
     if (cap < n) throw std::runtime_error("greyscale buffer too small");
-    h->buf.resize(n * 3);
-    h->ale.getScreenGrayscale(h->buf);
-    std::memcpy(out, h->buf.data(), n);
+    // What getScreenGrayscale computes, written straight into `out` (it would fill a
+    // vector that is then copied: a second pass over the screen on every capture).
+    h->ale.theOSystem->colourPalette().applyPaletteGrayscale(out, screen.getArray(), n);
   });
 }
 

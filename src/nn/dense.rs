@@ -91,22 +91,33 @@ impl Dense<'_> {
     }
 }
 
-/// A layer's weights transposed to `inputs x outputs`, for [`Dense::apply_sparse`].
+/// A layer's weights transposed to `inputs x outputs`, for [`Dense::apply_sparse`], with
+/// the rows in lane order: input `t < k - k % 8` at row [`lane_row`]`(t)`, so that each
+/// lane's rows (`t % 8 == l`, increasing `t`) are one contiguous stream; the `k % 8`
+/// tail inputs keep their rows `t`.
 pub fn transpose(d: &Dense, wt: &mut Vec<f32>) {
     let (n, k) = (d.outputs, d.inputs);
+    let k8 = k - k % L;
     wt.resize(n * k, 0.0);
     // Blocks of B x B: both sides stay in L1, the writes run along rows.
     const B: usize = 16;
     for t0 in (0..k).step_by(B) {
         for j0 in (0..n).step_by(B) {
             for t in t0..(t0 + B).min(k) {
+                let r = if t < k8 { lane_row(t, k8) } else { t };
                 let j1 = (j0 + B).min(n);
-                for (j, v) in (j0..j1).zip(&mut wt[t * n + j0..t * n + j1]) {
+                for (j, v) in (j0..j1).zip(&mut wt[r * n + j0..r * n + j1]) {
                     *v = d.weight[j * k + t];
                 }
             }
         }
     }
+}
+
+/// The row of input `t < k8` in [`transpose`]'s layout: lane `t % 8`'s block, then `t / 8`.
+#[inline]
+fn lane_row(t: usize, k8: usize) -> usize {
+    (t % L) * (k8 / L) + t / L
 }
 
 impl Dense<'_> {
@@ -136,6 +147,12 @@ impl Dense<'_> {
                 // SAFETY: the CPU supports AVX-512F and FMA (checked just above); the
                 // body is safe code.
                 unsafe { sparse_sums_avx512(wt, x, n, k, &mut acc) };
+            } else if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                // SAFETY: the CPU supports AVX2 and FMA (checked just above); the body
+                // is safe code.
+                unsafe { sparse_sums_avx2(wt, x, n, k, &mut acc) };
             } else {
                 sparse_sums(wt, x, n, k, &mut acc);
             }
@@ -159,17 +176,52 @@ thread_local! {
 }
 
 /// Lane sums `acc[l * n + j]` over the non-zero inputs `t < k - k % 8`, `l = t % 8`.
+///
+/// Lane by lane (the lanes are independent sums), and within a lane its non-zero
+/// inputs in increasing `t`, [`ROWS`] at a time: each output's lane sum is loaded once,
+/// takes the group's products in order, and is stored once, so the pass reads the
+/// weights and little else.
 #[inline(always)]
 fn sparse_sums_body(wt: &[f32], x: &[f32], n: usize, k: usize, acc: &mut [f32]) {
     let k8 = k - k % L;
-    for (t, &v) in x[..k8].iter().enumerate() {
-        if v != 0.0 {
-            let l = t % L;
-            let lane = &mut acc[l * n..(l + 1) * n];
-            for (a, &w) in lane.iter_mut().zip(&wt[t * n..(t + 1) * n]) {
+    for (l, lane) in acc[..L * n].chunks_exact_mut(n).enumerate() {
+        let mut group = [(0f32, &wt[..0]); ROWS];
+        let mut len = 0;
+        for t in (l..k8).step_by(L) {
+            let v = x[t];
+            if v != 0.0 {
+                let r = lane_row(t, k8);
+                group[len] = (v, &wt[r * n..(r + 1) * n]);
+                len += 1;
+                if len == ROWS {
+                    add_rows(lane, &group);
+                    len = 0;
+                }
+            }
+        }
+        for &(v, w) in &group[..len] {
+            for (a, &w) in lane.iter_mut().zip(w) {
                 *a = v.mul_add(w, *a);
             }
         }
+    }
+}
+
+/// Weight rows per group of [`sparse_sums_body`].
+const ROWS: usize = 4;
+
+/// `lane[j] += v * w[j]` for each `(v, w)` of `group`, in order, per output.
+#[inline(always)]
+fn add_rows(lane: &mut [f32], group: &[(f32, &[f32]); ROWS]) {
+    let n = lane.len();
+    let v: [f32; ROWS] = std::array::from_fn(|r| group[r].0);
+    let w: [&[f32]; ROWS] = std::array::from_fn(|r| &group[r].1[..n]);
+    for j in 0..n {
+        let mut a = lane[j];
+        for r in 0..ROWS {
+            a = v[r].mul_add(w[r][j], a);
+        }
+        lane[j] = a;
     }
 }
 
@@ -186,6 +238,19 @@ fn sparse_sums(wt: &[f32], x: &[f32], n: usize, k: usize, acc: &mut [f32]) {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
 unsafe fn sparse_sums_avx512(wt: &[f32], x: &[f32], n: usize, k: usize, acc: &mut [f32]) {
+    sparse_sums_body(wt, x, n, k, acc);
+}
+
+/// [`sparse_sums_body`] compiled for AVX2 and FMA, for the CPUs without AVX-512 (AMD
+/// before Zen 4, most laptops). Without it the body's `mul_add` is a call to a software
+/// `fmaf` per product: the Large net's batch-1 pass measured 5x slower than the dense
+/// one on such a CPU.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn sparse_sums_avx2(wt: &[f32], x: &[f32], n: usize, k: usize, acc: &mut [f32]) {
     sparse_sums_body(wt, x, n, k, acc);
 }
 

@@ -313,91 +313,61 @@ mod avx2 {
 
     /// `m` inputs `a` through `d`, outputs `c`.
     ///
+    /// Whole rows per tile: the hardware prefetchers stream the weights best along
+    /// them, and a batch's inputs stay in L2. Blocks of `k` that keep the inputs in L1
+    /// (carrying the lane sums between blocks) cut each row into short streams and
+    /// measured about 1.9x slower at batch 8 on an AMD Zen 3. Tiles of 4 inputs by 3
+    /// outputs (12 accumulators, 7 loads per 12 fused multiply-adds) for batches;
+    /// 1 input by 8 outputs for one.
+    ///
     /// # Safety
     /// The CPU must support AVX2 and FMA and the slices must hold the dimensions.
     #[target_feature(enable = "avx2,fma")]
     pub unsafe fn gemm_nt(d: &Dense, a: &[f32], m: usize, c: &mut [f32]) {
-        let (b, bias, n, k, relu) = (d.weight, d.bias, d.outputs, d.inputs, d.relu);
-        ACC.with(|acc| {
-            let mut acc = acc.borrow_mut();
-            if acc.len() < m * n * L {
-                acc.resize(m * n * L, 0.0);
-            }
-            let acc = acc.as_mut_ptr();
-            let k8 = k - k % L;
-            // Sums run over `k` in blocks of KC (the inputs' block then stays in L1),
-            // weights outside inputs within a block; each output's lane sums are stored
-            // between blocks and continue in the same order, so blocking changes no bit.
-            // One input has nothing to keep in L1: whole rows, which the hardware
-            // prefetchers stream best.
-            let kc = if m == 1 { k8.max(1) } else { KC };
-            let mut t0 = 0;
-            loop {
-                let t1 = (t0 + kc).min(k8);
-                let mut j = 0;
-                while j < n {
-                    let nb = if m == 1 {
-                        (n - j).min(8)
-                    } else {
-                        (n - j).min(2)
-                    };
-                    let mut i = 0;
-                    while i < m {
-                        let ma = if m - i >= 6 {
-                            6
-                        } else if m - i >= 4 {
-                            4
-                        } else if m - i >= 2 {
-                            2
-                        } else {
-                            1
-                        };
-                        let p = Pass {
-                            a,
-                            b,
-                            bias,
-                            n,
-                            k,
-                            relu,
-                            acc,
-                            t0,
-                            t1,
-                            k8,
-                        };
-                        // SAFETY (every call): rows i..i+ma of `a` and j..j+nb of `b`
-                        // exist (ma <= m - i, nb <= n - j) and hold `k` floats each;
-                        // `acc` holds m * n * L floats.
-                        match (ma, nb) {
-                            (6, 2) => p.tile::<6, 2>(i, j, c),
-                            (6, _) => p.tile::<6, 1>(i, j, c),
-                            (4, 2) => p.tile::<4, 2>(i, j, c),
-                            (4, _) => p.tile::<4, 1>(i, j, c),
-                            (2, 2) => p.tile::<2, 2>(i, j, c),
-                            (2, _) => p.tile::<2, 1>(i, j, c),
-                            (_, 8) => p.tile::<1, 8>(i, j, c),
-                            (_, 4..=7) => {
-                                p.tile::<1, 4>(i, j, c);
-                                for jj in j + 4..j + nb {
-                                    p.tile::<1, 1>(i, jj, c);
-                                }
-                            }
-                            (_, 2) => p.tile::<1, 2>(i, j, c),
-                            (_, 3) => {
-                                p.tile::<1, 2>(i, j, c);
-                                p.tile::<1, 1>(i, j + 2, c);
-                            }
-                            _ => p.tile::<1, 1>(i, j, c),
+        let p = Pass {
+            a,
+            b: d.weight,
+            bias: d.bias,
+            n: d.outputs,
+            k: d.inputs,
+            relu: d.relu,
+            k8: d.inputs - d.inputs % L,
+        };
+        let n = p.n;
+        let mut j = 0;
+        while j < n {
+            let nb = (n - j).min(if m == 1 { 8 } else { 3 });
+            let mut i = 0;
+            while i < m {
+                let ma = match m - i {
+                    4.. => 4,
+                    2 | 3 => 2,
+                    _ => 1,
+                };
+                // SAFETY (every call): rows i..i+ma of `a` and j..j+nb of `b` exist
+                // (ma <= m - i, nb <= n - j) and hold `k` floats each.
+                match (ma, nb) {
+                    (4, 3) => p.tile::<4, 3>(i, j, c),
+                    (4, 2) => p.tile::<4, 2>(i, j, c),
+                    (4, _) => p.tile::<4, 1>(i, j, c),
+                    (2, 3) => p.tile::<2, 3>(i, j, c),
+                    (2, 2) => p.tile::<2, 2>(i, j, c),
+                    (2, _) => p.tile::<2, 1>(i, j, c),
+                    (_, 8) => p.tile::<1, 8>(i, j, c),
+                    (_, 4..=7) => {
+                        p.tile::<1, 4>(i, j, c);
+                        for jj in j + 4..j + nb {
+                            p.tile::<1, 1>(i, jj, c);
                         }
-                        i += ma;
                     }
-                    j += nb;
+                    (_, 3) => p.tile::<1, 3>(i, j, c),
+                    (_, 2) => p.tile::<1, 2>(i, j, c),
+                    _ => p.tile::<1, 1>(i, j, c),
                 }
-                if t1 >= k8 {
-                    break;
-                }
-                t0 = t1;
+                i += ma;
             }
-        });
+            j += nb;
+        }
     }
 
     /// As [`gemm_nt`] with AVX-512F, two inputs per 16-lane register: the low half holds
@@ -530,17 +500,12 @@ mod avx2 {
         }
     }
 
-    /// Floats of `k` per block.
-    const KC: usize = 512;
-
     thread_local! {
         /// The interleaved inputs of [`gemm_nt_pairs`] (grown once, then reused).
         static PACKED: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
-        /// Lane sums carried between blocks of `k` (grown once, then reused).
-        static ACC: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
     }
 
-    /// One block `t0..t1` of `k` for a tile of outputs.
+    /// The operands of [`gemm_nt`].
     struct Pass<'s> {
         a: &'s [f32],
         b: &'s [f32],
@@ -548,37 +513,25 @@ mod avx2 {
         n: usize,
         k: usize,
         relu: bool,
-        acc: *mut f32,
-        t0: usize,
-        t1: usize,
         k8: usize,
     }
 
     impl Pass<'_> {
-        /// Outputs `c[i..i+MA][j..j+NB]`, one 8-lane accumulator each: starts the lane
-        /// sums at `t0 == 0`, else continues the stored ones; at the last block reduces,
-        /// adds the tail and the bias and writes `c`, else stores the sums.
+        /// Outputs `c[i..i+MA][j..j+NB]`, one 8-lane accumulator each over the whole
+        /// rows; then the reduction, the tail and the bias.
         ///
         /// # Safety
         /// AVX2 and FMA; rows `i..i+MA` of `a` and `j..j+NB` of `b` hold `k` floats
-        /// each, and `acc` holds `L` floats for every output of `c`.
+        /// each.
         #[target_feature(enable = "avx2,fma")]
         #[inline]
         unsafe fn tile<const MA: usize, const NB: usize>(&self, i: usize, j: usize, c: &mut [f32]) {
             let (n, k) = (self.n, self.k);
             let ap: [*const f32; MA] = std::array::from_fn(|r| self.a.as_ptr().add((i + r) * k));
             let bp: [*const f32; NB] = std::array::from_fn(|r| self.b.as_ptr().add((j + r) * k));
-            let slot = |r: usize, q: usize| self.acc.add(((i + r) * n + j + q) * L);
             let mut acc = [[_mm256_setzero_ps(); NB]; MA];
-            if self.t0 > 0 {
-                for r in 0..MA {
-                    for q in 0..NB {
-                        acc[r][q] = _mm256_loadu_ps(slot(r, q));
-                    }
-                }
-            }
-            let mut t = self.t0;
-            while t < self.t1 {
+            let mut t = 0;
+            while t < self.k8 {
                 let bv: [__m256; NB] = std::array::from_fn(|q| _mm256_loadu_ps(bp[q].add(t)));
                 for r in 0..MA {
                     let av = _mm256_loadu_ps(ap[r].add(t));
@@ -587,14 +540,6 @@ mod avx2 {
                     }
                 }
                 t += L;
-            }
-            if self.t1 < self.k8 {
-                for r in 0..MA {
-                    for q in 0..NB {
-                        _mm256_storeu_ps(slot(r, q), acc[r][q]);
-                    }
-                }
-                return;
             }
             for r in 0..MA {
                 for q in 0..NB {
