@@ -84,13 +84,21 @@ pub struct Bound {
     pub stream: f64,
     /// The convolutions at the peak FMA rate.
     pub conv: f64,
+    /// The fully connected layers' multiply-adds for one input at the peak FMA rate.
+    pub fc_compute: f64,
 }
 
 impl Bound {
     /// The bound of one step of each of `lanes` episodes played in lockstep, per
-    /// episode: the weights are read once for the whole batch.
+    /// episode: the weights are read once for the whole batch, and each lane still does
+    /// its own multiply-adds, so the fc part is the larger of the two.
     pub fn per_lane(&self, lanes: usize) -> f64 {
-        self.raw + self.stream / lanes as f64 + self.conv
+        self.raw + self.fc_lane(lanes) + self.conv
+    }
+
+    /// The fc part of [`Bound::per_lane`].
+    pub fn fc_lane(&self, lanes: usize) -> f64 {
+        (self.stream / lanes as f64).max(self.fc_compute)
     }
 }
 
@@ -132,6 +140,11 @@ pub fn section(
             .map(|e| e.len * 4)
             .sum();
         let stream_us = stream_secs(fc_bytes)? * 1e6;
+        let fc_compute = if peak > 0.0 {
+            (fc_bytes / 4) as f64 / peak * 1e6
+        } else {
+            0.0
+        };
         let macs = conv_macs(cfg, io);
         let conv_us = if peak > 0.0 { macs / peak * 1e6 } else { 0.0 };
         let bound = raw + stream_us + conv_us;
@@ -154,6 +167,7 @@ pub fn section(
             raw,
             stream: stream_us,
             conv: conv_us,
+            fc_compute,
         });
     }
     Ok(bounds)

@@ -628,12 +628,15 @@ fn lockstep_section(
             {
                 let bound_fps = 4e6 / b.per_lane(lanes);
                 println!(
-                    "  large: lockstep bound {bound_fps:.0} f/s per core (raw {:.0} + fc read {:.0} / {lanes} + conv {:.0} us per step) = {:.2}x one at a time; measured {:.0} % of it",
+                    "  large: lockstep bound {bound_fps:.0} f/s per core (raw {:.0} + fc {:.0} (the larger of its read {:.0} / {lanes} and its multiply-adds at peak {:.0}) + conv {:.0} us per step) = {:.2}x one at a time; measured {:.0} % of it; 2.5x would need {:.0} %",
                     b.raw,
+                    b.fc_lane(lanes),
                     b.stream,
+                    b.fc_compute,
                     b.conv,
                     bound_fps / base,
-                    100.0 * many / bound_fps
+                    100.0 * many / bound_fps,
+                    100.0 * 2.5 * base / bound_fps
                 );
             }
         }
@@ -686,9 +689,40 @@ fn rc_section(opts: &BenchOptions, rows: &mut Vec<Row>) -> Result<()> {
     Ok(())
 }
 
+/// The CPU and the kernels deepga picks on it: figures from different machines are
+/// only comparable with this line beside them.
+fn cpu_line() -> String {
+    let model = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown".into());
+    #[cfg(target_arch = "x86_64")]
+    let simd = if std::arch::is_x86_feature_detected!("avx512f") {
+        "AVX-512F (batched fc: pairs kernel; direct convolutions: 16 lanes)"
+    } else if std::arch::is_x86_feature_detected!("avx2")
+        && std::arch::is_x86_feature_detected!("fma")
+    {
+        "AVX2 + FMA, no AVX-512 (batched fc: 4 x 3 tiles; direct convolutions: 8 lanes)"
+    } else {
+        "no AVX2 + FMA: the portable kernels (software fma, slow)"
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let simd = "not x86-64: the portable kernels";
+    format!(
+        "cpu: {model}, {} cores here; kernels: {simd}",
+        std::thread::available_parallelism().map_or(0, |n| n.get())
+    )
+}
+
 /// Runs every measurement and prints one table.
 pub fn run(opts: &BenchOptions) -> Result<Vec<Row>> {
     tch::set_num_threads(1);
+    println!("{}", cpu_line());
     let mut rows = Vec::new();
     if !opts.cluster_only {
         let parts = components(opts, &mut rows)?;
