@@ -340,3 +340,56 @@ fn a_batched_forward_pass_equals_one_input_at_a_time() {
         }
     }
 }
+
+/// The direct convolutions' networks give the same bits on every CPU: the outputs of
+/// the standard Large and Small nets (batch 1 and a batch of 8) hash to values recorded
+/// on an AMD EPYC with AVX2 only, with the fastest convolution kernels and with the
+/// portable ones; the kernels an Intel Xeon with AVX-512 takes are tested equal to these
+/// bit for bit in `src/nn`.
+#[test]
+fn direct_networks_give_recorded_bits_on_every_cpu() {
+    let mut hashes = Vec::new();
+    for (arch, kernel) in [
+        (Arch::Large, None),
+        (Arch::Small, None),
+        (Arch::Large, Some(deepga::nn::ConvKernel::Portable)),
+        (Arch::Small, Some(deepga::nn::ConvKernel::Portable)),
+    ] {
+        let mut cfg = NetConfig::new(arch, false);
+        cfg.conv_impl = deepga::nn::ConvImpl::Direct;
+        let mut net = Network::new(&cfg, IO, 8).unwrap();
+        net.init(11);
+        if let Some(k) = kernel {
+            net.set_conv_kernel(k);
+        }
+        let frame = |b: usize| -> Vec<f32> {
+            // Post-ReLU-like frames: a third of the pixels zero.
+            (0..4 * 84 * 84)
+                .map(|i| match ((i + 37 * b) * 7919) % 997 {
+                    v if v % 3 == 0 => 0.0,
+                    v => v as f32 / 997.0,
+                })
+                .collect()
+        };
+        let mut bits = Vec::new();
+        for n in [1, 8] {
+            for b in 0..n {
+                net.input_mut(b).copy_from_slice(&frame(b + n));
+            }
+            net.forward(n).unwrap();
+            for b in 0..n {
+                bits.extend(net.outputs(b).iter().map(|v| v.to_bits()));
+            }
+        }
+        // FNV-1a over the output bits.
+        let h = bits.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &v| {
+            (h ^ u64::from(v)).wrapping_mul(0x0000_0100_0000_01b3)
+        });
+        hashes.push(format!("{h:016x}"));
+    }
+    assert_eq!(
+        hashes,
+        ["08b8754fe56a43c9", "513d8266262b4211"].repeat(2),
+        "recorded on the AMD EPYC (AVX2) host"
+    );
+}

@@ -347,7 +347,7 @@ mod tests {
         for &(m, n, k) in &SHAPES {
             for relu in [false, true] {
                 let p = bits(run(m, n, k, relu, true));
-                // Fastest is AVX-512 for batches on this machine; AVX2 is checked alone.
+                // Fastest is AVX-512 for batches where the CPU has it; AVX2 is checked alone.
                 assert_eq!(
                     bits(run(m, n, k, relu, false)),
                     p,
