@@ -390,6 +390,48 @@ fn hyperneat_solves_four_by_four_within_a_hundred_generations() {
     }
 }
 
+/// `run_to_cap`: the run goes on after the target to `max_generations`, the same run
+/// up to the target, records the generation it first reached it, and keeps the last
+/// generation's best as its champion.
+#[test]
+fn a_run_to_the_cap_goes_on_after_the_target_and_keeps_the_last_best() {
+    let mut cfg = config("exp1_neat04");
+    cfg.neat.pop_size = 60;
+    cfg.target_fitness = 2.0; // reached within a few generations at this size
+    cfg.max_generations = 40;
+    let stop = run(&cfg, 3, 40);
+    assert!(
+        stop.solved,
+        "best {:?}",
+        stop.history.last().map(|h| h.best)
+    );
+    let at = stop.generation;
+    assert_eq!(stop.solved_at, Some(at));
+    let mut to_cap = cfg.clone();
+    to_cap.run_to_cap = true;
+    to_cap.max_generations = at + 3;
+    let cap = run(&to_cap, 3, 40);
+    assert_eq!(cap.generation, at + 3, "it goes on to the cap");
+    assert!(cap.solved);
+    assert_eq!(cap.solved_at, Some(at), "the first generation at target");
+    assert_eq!(
+        cap.history[..at as usize],
+        stop.history[..],
+        "the same run until then"
+    );
+    let last = cap.history.last().unwrap().best;
+    assert_eq!(
+        cap.champion.as_ref().map(|c| c.1),
+        Some(last),
+        "the last generation's best"
+    );
+    // The option stays out of written configs unless it is on.
+    assert!(!toml::to_string(&cfg).unwrap().contains("run_to_cap"));
+    assert!(toml::to_string(&to_cap)
+        .unwrap()
+        .contains("run_to_cap = true"));
+}
+
 #[test]
 fn out_of_range_world_size_is_one_clear_line() {
     let text = std::fs::read_to_string("configs/rc_task/neat/exp1_neat04.toml").unwrap();

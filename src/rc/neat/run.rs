@@ -53,6 +53,13 @@ pub struct NeatConfig {
     pub max_generations: u32,
     #[serde(default = "four")]
     pub target_fitness: f64,
+    /// Go on to `max_generations` after the best reaches `target_fitness`, and make the
+    /// champion the best of the last generation (the protocol of the thesis' Figure
+    /// 4.7: every run to generation 200, its best then tested). `false` (the default)
+    /// stops at the first generation that reaches the target, with the best so far.
+    /// Either way a run's "generations" are those to the first generation at target.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub run_to_cap: bool,
     /// Runs per fitness evaluation: 1 = the original fitness, 10 = the modification.
     pub fitness_runs: usize,
     #[serde(default)]
@@ -282,6 +289,10 @@ pub struct RunState {
     /// The best random matrix so far (random baseline).
     pub champion_values: Option<(Vec<f64>, f64)>,
     pub solved: bool,
+    /// The generation count at which the best first reached the target (`None` in
+    /// checkpoints written before it was recorded: those runs stopped there).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub solved_at: Option<u32>,
 }
 
 impl RunState {
@@ -315,12 +326,13 @@ impl RunState {
             champion: None,
             champion_values: None,
             solved: false,
+            solved_at: None,
         }
     }
 
     /// Whether the run is over.
     pub fn done(&self, cfg: &NeatConfig) -> bool {
-        self.solved || self.generation >= cfg.max_generations
+        (self.solved && !cfg.run_to_cap) || self.generation >= cfg.max_generations
     }
 
     /// Evaluates and breeds one generation.
@@ -346,7 +358,7 @@ impl RunState {
                 let best = (0..fit.len())
                     .max_by(|&a, &b| fit[a].total_cmp(&fit[b]).then(b.cmp(&a)))
                     .unwrap_or(0);
-                if self.champion.as_ref().is_none_or(|c| fit[best] > c.1) {
+                if cfg.run_to_cap || self.champion.as_ref().is_none_or(|c| fit[best] > c.1) {
                     self.champion = Some((pop.genomes[best].clone(), fit[best]));
                 }
                 pop.epoch(&fit)
@@ -375,10 +387,11 @@ impl RunState {
                 let best = (0..fit.len())
                     .max_by(|&a, &b| fit[a].total_cmp(&fit[b]).then(b.cmp(&a)))
                     .unwrap_or(0);
-                if self
-                    .champion_values
-                    .as_ref()
-                    .is_none_or(|c| fit[best] > c.1)
+                if cfg.run_to_cap
+                    || self
+                        .champion_values
+                        .as_ref()
+                        .is_none_or(|c| fit[best] > c.1)
                 {
                     self.champion_values = Some(results[best].clone());
                 }
@@ -399,6 +412,7 @@ impl RunState {
         self.generation += 1;
         if stats.best >= cfg.target_fitness {
             self.solved = true;
+            self.solved_at.get_or_insert(self.generation);
         }
         stats
     }
