@@ -390,7 +390,8 @@ fn hyperneat_solves_four_by_four_within_a_hundred_generations() {
     }
 }
 
-/// `run_to_cap`: the run goes on after the target to `max_generations`, the same run
+/// `run_to_cap`: the run goes on after the target to `max_generations` (2 more here, where
+/// the last best is below the best so far), the same run
 /// up to the target, records the generation it first reached it, and keeps the last
 /// generation's best as its champion.
 #[test]
@@ -409,9 +410,9 @@ fn a_run_to_the_cap_goes_on_after_the_target_and_keeps_the_last_best() {
     assert_eq!(stop.solved_at, Some(at));
     let mut to_cap = cfg.clone();
     to_cap.run_to_cap = true;
-    to_cap.max_generations = at + 3;
+    to_cap.max_generations = at + 2;
     let cap = run(&to_cap, 3, 40);
-    assert_eq!(cap.generation, at + 3, "it goes on to the cap");
+    assert_eq!(cap.generation, at + 2, "it goes on to the cap");
     assert!(cap.solved);
     assert_eq!(cap.solved_at, Some(at), "the first generation at target");
     assert_eq!(
@@ -420,6 +421,9 @@ fn a_run_to_the_cap_goes_on_after_the_target_and_keeps_the_last_best() {
         "the same run until then"
     );
     let last = cap.history.last().unwrap().best;
+    // Below the best so far, so the champion tells the two rules apart.
+    let best = cap.history.iter().map(|h| h.best).fold(0.0, f64::max);
+    assert!(last < best, "last {last}, best {best}: pick another cap");
     assert_eq!(
         cap.champion.as_ref().map(|c| c.1),
         Some(last),

@@ -201,7 +201,7 @@ fn row_of(st: &RunState) -> RunRow {
         seed: st.seed,
         solved: st.solved,
         // To the first generation at target (with `run_to_cap` the run goes on).
-        generations: st.solved_at.filter(|_| st.solved).unwrap_or(st.generation),
+        generations: st.solved_at.unwrap_or(st.generation),
         best_fitness: st.history.iter().map(|h| h.best).fold(0.0, f64::max),
         added_nodes: last.map_or(0, |l| l.best_added_nodes),
         added_links: last.map_or(0, |l| l.best_added_links),
