@@ -243,3 +243,32 @@ fn invalid_action_is_an_error() {
     let n = e.num_actions();
     assert!(e.step(n, &mut obs).is_err());
 }
+
+#[test]
+fn the_shims_greyscale_is_ales_own() {
+    use deepga::atari::ale::AleBuilder;
+    use deepga::atari::games::{find_rom, rom_dir};
+    for game in [
+        "frostbite",
+        "pong",
+        "ms_pacman",
+        "seaquest",
+        "venture",
+        "zaxxon",
+    ] {
+        let rom = find_rom(&rom_dir(), game).unwrap();
+        let mut ale = AleBuilder::new(rom).random_seed(3).build().unwrap();
+        let (mut ours, mut theirs) = (vec![0u8; 210 * 160], vec![0u8; 210 * 160]);
+        let mut shades = std::collections::BTreeSet::new();
+        for t in 0..600usize {
+            ale.act([0, 1, 3, 4, 11][t % 5]).unwrap();
+            if t % 20 == 0 {
+                ale.screen_grayscale(&mut ours).unwrap();
+                ale.screen_grayscale_by_ale(&mut theirs).unwrap();
+                assert!(ours == theirs, "{game}, frame {t}");
+                shades.extend(ours.iter().copied());
+            }
+        }
+        assert!(shades.len() > 3, "{game}: {shades:?}");
+    }
+}

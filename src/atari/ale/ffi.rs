@@ -23,5 +23,6 @@ extern "C" {
     pub fn ale_game_over(h: *mut c_void, over: *mut c_int) -> c_int;
     pub fn ale_lives(h: *mut c_void, lives: *mut c_int) -> c_int;
     pub fn ale_screen_grayscale(h: *mut c_void, out: *mut c_uchar, cap: usize) -> c_int;
+    pub fn ale_screen_grayscale_by_ale(h: *mut c_void, out: *mut c_uchar, cap: usize) -> c_int;
     pub fn ale_screen_rgb(h: *mut c_void, out: *mut c_uchar, cap: usize) -> c_int;
 }

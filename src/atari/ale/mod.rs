@@ -244,6 +244,15 @@ impl Ale {
         self.check(unsafe { ffi::ale_screen_grayscale(self.raw(), out.as_mut_ptr(), out.len()) })
     }
 
+    /// [`Ale::screen_grayscale`] through ALE's own `getScreenGrayscale` (slower), for the
+    /// test that pins the shim's conversion to ALE's bytes.
+    pub fn screen_grayscale_by_ale(&self, out: &mut [u8]) -> Result<(), AleError> {
+        // SAFETY: as for screen_grayscale.
+        self.check(unsafe {
+            ffi::ale_screen_grayscale_by_ale(self.raw(), out.as_mut_ptr(), out.len())
+        })
+    }
+
     /// Writes the RGB screen (height x width x 3 bytes, interleaved) into `out`.
     pub fn screen_rgb(&self, out: &mut [u8]) -> Result<(), AleError> {
         // SAFETY: as for screen_grayscale, with 3 bytes per pixel.
