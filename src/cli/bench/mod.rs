@@ -361,10 +361,16 @@ fn components(opts: &BenchOptions, rows: &mut Vec<Row>) -> Result<Parts> {
     }
     // One input's pass reads only the weights of its non-zero features: half of them,
     // as after a ReLU.
+    // The first transposition allocates the copy (a worker's network does that once);
+    // each child after it rewrites the copy in place.
     let mut wt = Vec::new();
     let t0 = Instant::now();
     deepga::nn::dense::transpose(&d, &mut wt);
-    let transpose_us = t0.elapsed().as_secs_f64() * 1e6;
+    let first_us = t0.elapsed().as_secs_f64() * 1e6;
+    let transpose_us = time(3, || {
+        deepga::nn::dense::transpose(&d, &mut wt);
+        Ok(())
+    })?;
     let half: Vec<f32> = (0..k).map(|i| if i % 2 == 0 { 0.5 } else { 0.0 }).collect();
     let sparse_us = time(opts.forwards.max(7), || {
         d.apply_sparse(&wt, &half, &mut y[..n]);
@@ -379,9 +385,10 @@ fn components(opts: &BenchOptions, rows: &mut Vec<Row>) -> Result<Parts> {
         component: "large fc layer, batch 1, half the features zero".into(),
         micros: sparse_us,
         note: format!(
-            "{:.2}x cheaper; transposing its weights {:.1} ms",
+            "{:.2}x cheaper; transposing its weights {:.1} ms per child ({:.1} ms the first time, which allocates the copy)",
             fc_us[0] / sparse_us,
-            transpose_us / 1e3
+            transpose_us / 1e3,
+            first_us / 1e3
         ),
     });
     rows.push(Row {
