@@ -188,10 +188,10 @@ int ale_screen_grayscale(void* p, unsigned char* out, size_t cap) {
     size_t n = screen.height() * screen.width();
     if (cap < n) throw std::runtime_error("greyscale buffer too small");
     // What getScreenGrayscale computes (the same bytes), written straight into `out`
-    // through a table of ALE's values. ALE's loop reloads its palette pointer for every
-    // byte (a store through a byte pointer may alias it) and fills a vector that is then
-    // copied. Profiled in lockstep play on a Zen 3: 1.9x fewer samples in this function
-    // than in ALE's, about 2 % of the whole step.
+    // (getScreenGrayscale fills a vector, which would then be copied) through a table
+    // of ALE's values (ALE's applyPaletteGrayscale reloads its palette pointer for every
+    // byte, since a store through a byte pointer may alias it). Profiled in lockstep
+    // play on a Zen 3: 1.9x fewer samples here than in ALE's loop, about 2 % of a step.
     const unsigned char* src = screen.getArray();
     const unsigned char* grey = h->grey;
     size_t i = 0;

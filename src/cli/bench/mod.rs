@@ -359,10 +359,9 @@ fn components(opts: &BenchOptions, rows: &mut Vec<Row>) -> Result<Parts> {
             Ok(())
         })? / m as f64;
     }
-    // One input's pass reads only the weights of its non-zero features: half of them,
-    // as after a ReLU.
-    // The first transposition allocates the copy (a worker's network does that once);
-    // each child after it rewrites the copy in place.
+    // One input's pass reads only the weights of its non-zero features, from a
+    // transposed copy. The first transposition allocates the copy (a worker's network
+    // does that once); each child after it rewrites the copy in place.
     let mut wt = Vec::new();
     let t0 = Instant::now();
     deepga::nn::dense::transpose(&d, &mut wt);
@@ -371,6 +370,7 @@ fn components(opts: &BenchOptions, rows: &mut Vec<Row>) -> Result<Parts> {
         deepga::nn::dense::transpose(&d, &mut wt);
         Ok(())
     })?;
+    // Half the features zero, as after a ReLU.
     let half: Vec<f32> = (0..k).map(|i| if i % 2 == 0 { 0.5 } else { 0.0 }).collect();
     let sparse_us = time(opts.forwards.max(7), || {
         d.apply_sparse(&wt, &half, &mut y[..n]);
