@@ -119,8 +119,8 @@ fn every_simd_path_gives_the_same_bits() {
         n.set_conv_kernel(ConvKernel::Portable);
         let want = outputs(&mut n, 1);
         // Every SIMD kernel this CPU can run: AVX2 on every x86-64 host of this kind,
-        // AVX-512 where there is one (an AMD Zen 3 has none: the output hashes of
-        // `tests/net.rs` tie its bits to the AVX-512 hosts'). A CPU without AVX2 fails.
+        // AVX-512 where there is one (an AMD Zen 3 has none; the output hashes of
+        // `tests/net.rs` pin every host to the same bits). A CPU without AVX2 fails.
         let mut ran = 0;
         for k in [ConvKernel::Avx2, ConvKernel::Avx512] {
             if !k.available(16) {

@@ -344,8 +344,9 @@ fn a_batched_forward_pass_equals_one_input_at_a_time() {
 /// The direct convolutions' networks give the same bits on every CPU: the outputs of
 /// the standard Large and Small nets (batch 1 and a batch of 8) hash to values recorded
 /// on an AMD EPYC with AVX2 only, with the fastest convolution kernels and with the
-/// portable ones; the kernels an Intel Xeon with AVX-512 takes are tested equal to these
-/// bit for bit in `src/nn`.
+/// portable ones. On an AVX-512 host this checks its kernels against those bits (they are
+/// also tested equal to the AVX2 and portable ones, in `tests/direct_conv.rs` and
+/// `src/nn/dense.rs`).
 #[test]
 fn direct_networks_give_recorded_bits_on_every_cpu() {
     let mut hashes = Vec::new();

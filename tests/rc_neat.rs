@@ -390,10 +390,10 @@ fn hyperneat_solves_four_by_four_within_a_hundred_generations() {
     }
 }
 
-/// `run_to_cap`: the run goes on after the target to `max_generations` (2 more here, where
-/// the last best is below the best so far), the same run
-/// up to the target, records the generation it first reached it, and keeps the last
-/// generation's best as its champion.
+/// `run_to_cap`: the run is the same up to the target, goes on to `max_generations` (2
+/// more here, where the last best is below the best so far), records the generation at
+/// which it first reached the target, and keeps the last generation's best as its
+/// champion.
 #[test]
 fn a_run_to_the_cap_goes_on_after_the_target_and_keeps_the_last_best() {
     let mut cfg = config("exp1_neat04");

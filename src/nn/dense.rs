@@ -16,9 +16,8 @@
 //!
 //! The AVX2 + FMA path computes exactly these operations eight lanes at a time, several
 //! outputs and inputs per pass so that each row of `b` (the weights) is read once per 4
-//! inputs; for
-//! batches, an AVX-512F path runs two inputs' lane sums in one 16-lane register;
-//! the portable path computes them one output at a time with `f32::mul_add`, which is
+//! inputs; for batches, an AVX-512F path runs two inputs' lane sums in one 16-lane
+//! register; the portable path computes them one output at a time with `f32::mul_add`, which is
 //! correctly rounded on every CPU (in software where there is no FMA unit, slowly).
 //! Both give the same bits (tested), and the blocking never changes an output's order.
 
