@@ -152,7 +152,7 @@ fn the_evaluator_reports_each_job_as_it_finishes() {
             .collect(),
     };
     let (jobs, frames) = (AtomicU64::new(0), AtomicU64::new(0));
-    let on_job = |eps: &[Episode]| {
+    let on_job = |_: &deepga::eval::JobTime, eps: &[Episode]| {
         jobs.fetch_add(1, Ordering::Relaxed);
         frames.fetch_add(eps.iter().map(|e| e.frames).sum(), Ordering::Relaxed);
     };

@@ -284,7 +284,16 @@ impl RedisEvaluator {
                                 ),
                             });
                         }
-                        on_job(&episodes);
+                        // Until workers report their own start and end times,
+                        // the master's receipt time.
+                        let now = crate::eval::unix_seconds();
+                        let time = crate::eval::JobTime {
+                            job: meta.index,
+                            worker: meta.worker.clone(),
+                            start: now,
+                            end: now,
+                        };
+                        on_job(&time, &episodes);
                         out[meta.index] = episodes;
                         results[meta.index] = Some((eps, meta.worker));
                         missing -= 1;

@@ -1,6 +1,6 @@
 //! The evaluator on this machine's threads: one [`Worker`] per thread, each taking the
 //! next job from a shared counter; results in job order.
-use super::{Batch, Episode, EvalError, Evaluator, OnJob, Worker};
+use super::{unix_seconds, Batch, Episode, EvalError, Evaluator, JobTime, OnJob, Worker};
 use crate::config::EnvConfig;
 use crate::genome::{Genome, ParamCache};
 use crate::nn::{IoShape, Layout, NetConfig};
@@ -97,9 +97,17 @@ impl Evaluator for LocalEvaluator {
     fn evaluate(&mut self, batch: &Batch, on_job: OnJob) -> Result<Vec<Vec<Episode>>, EvalError> {
         let pool = self.cache.prepare(&batch.pool, batch.sigma)?;
         let (jobs, sigma) = (&batch.jobs, batch.sigma);
-        parallel_map(&mut self.workers, jobs.len(), |w, i| {
+        let mut threads: Vec<(usize, &mut Worker)> = self.workers.iter_mut().enumerate().collect();
+        parallel_map(&mut threads, jobs.len(), |(t, w), i| {
+            let start = unix_seconds();
             let episodes = w.run(&jobs[i], &pool, sigma)?;
-            on_job(&episodes);
+            let time = JobTime {
+                job: i,
+                worker: format!("local/{t}"),
+                start,
+                end: unix_seconds(),
+            };
+            on_job(&time, &episodes);
             Ok(episodes)
         })
     }

@@ -76,8 +76,30 @@ pub struct Episode {
     pub steps: u64,
 }
 
-/// Called once per finished job with its episodes (progress bars, frame counters).
-pub type OnJob<'a> = &'a (dyn Fn(&[Episode]) + Sync);
+/// When and by whom one job was played: a row of the run folder's `jobs.csv`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct JobTime {
+    /// The job's index in its batch.
+    pub job: usize,
+    /// Who played it: `local/<thread>` on this machine, `<worker name>` on a cluster.
+    pub worker: String,
+    /// Wall-clock start of the job, seconds since the Unix epoch (the player's clock).
+    pub start: f64,
+    /// Wall-clock end of the job, seconds since the Unix epoch (the player's clock).
+    pub end: f64,
+}
+
+/// Seconds since the Unix epoch, for [`JobTime`].
+pub fn unix_seconds() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
+}
+
+/// Called once per finished job with its time and episodes (progress bars, frame
+/// counters, `jobs.csv`).
+pub type OnJob<'a> = &'a (dyn Fn(&JobTime, &[Episode]) + Sync);
 
 /// Errors while evaluating.
 #[derive(Debug, thiserror::Error)]

@@ -306,7 +306,7 @@ pub fn run_loop(
                 batch.generation,
                 batch.phase.label()
             )));
-            let on_job = |episodes: &[crate::eval::Episode]| {
+            let on_job = |_time: &crate::eval::JobTime, episodes: &[crate::eval::Episode]| {
                 bar.inc(1);
                 if by_frames {
                     budget.inc(episodes.iter().map(|e| e.frames).sum());

@@ -81,7 +81,7 @@ fn spawn_workers(
 
 fn timed(eval: &mut dyn Evaluator, b: &Batch) -> Result<(f64, u64)> {
     let t = Instant::now();
-    let r = eval.evaluate(b, &|_| {})?;
+    let r = eval.evaluate(b, &|_, _| {})?;
     Ok((
         t.elapsed().as_secs_f64(),
         r.iter().flatten().map(|e| e.frames).sum(),

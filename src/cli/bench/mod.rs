@@ -156,9 +156,9 @@ fn end_to_end(
         .collect();
     // Warm-up: one individual per worker, so every thread's libtorch state is ready.
     // (This also builds the pool's parameters, outside the timing.)
-    eval.evaluate(&batch(jobs[..threads.min(jobs.len())].to_vec()), &|_| {})?;
+    eval.evaluate(&batch(jobs[..threads.min(jobs.len())].to_vec()), &|_, _| {})?;
     let t = Instant::now();
-    let res = eval.evaluate(&batch(jobs), &|_| {})?;
+    let res = eval.evaluate(&batch(jobs), &|_, _| {})?;
     let secs = t.elapsed().as_secs_f64();
     let frames: u64 = res.iter().flatten().map(|e| e.frames).sum();
     Ok((frames as f64 / secs, secs / individuals as f64))
@@ -184,9 +184,9 @@ fn validation(
         frame_cap: 2_000,
     };
     // Warm-up, which also makes the lanes' environments.
-    eval.evaluate(&batch(vec![job(lockstep.min(episodes))]), &|_| {})?;
+    eval.evaluate(&batch(vec![job(lockstep.min(episodes))]), &|_, _| {})?;
     let t = Instant::now();
-    let mut res = eval.evaluate(&batch(vec![job(episodes)]), &|_| {})?;
+    let mut res = eval.evaluate(&batch(vec![job(episodes)]), &|_, _| {})?;
     let secs = t.elapsed().as_secs_f64();
     let eps = res.pop().unwrap_or_default();
     let frames: u64 = eps.iter().map(|e| e.frames).sum();
