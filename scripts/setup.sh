@@ -3,6 +3,8 @@
 #   - Debian cmake (to build the ALE C++ library)
 #   - Debian redis-server (distributed evaluation over Redis Streams: its tests
 #     and scripts/redis-local.sh start private servers on loopback)
+#   - Debian slurm-wlm and munge (tests/slurm.rs starts a one-node SLURM on 127.0.0.1
+#     and submits scripts/slurm/deepga-cluster.sbatch to it)
 #   - a Python venv with scikit-build-core (to fetch the ale-py sdist quickly)
 #   - PyPI torch==2.13.0 (--no-deps) for libtorch, used by tch 0.26
 #   - the ale-py==0.12.1 sdist: ALE C++ sources and ROMs
@@ -30,6 +32,10 @@ pkg-config --exists fontconfig freetype2 2>/dev/null || need_apt+=(libfontconfig
 [ -d /usr/share/fonts/truetype/dejavu ] || need_apt+=(fonts-dejavu-core)
 # Distributed evaluation (deepga worker --redis) and its tests need redis-server (7.x; brings redis-cli).
 command -v redis-server >/dev/null 2>&1 || need_apt+=(redis-server)
+# tests/slurm.rs runs a private one-node SLURM (slurmctld, slurmd, munged) and submits
+# scripts/slurm/deepga-cluster.sbatch with sbatch.
+command -v slurmctld >/dev/null 2>&1 && command -v sbatch >/dev/null 2>&1 || need_apt+=(slurm-wlm)
+command -v munged >/dev/null 2>&1 || need_apt+=(munge)
 # openssl makes the throwaway certificates of the TLS test.
 command -v openssl >/dev/null 2>&1 || need_apt+=(openssl)
 if [ ${#need_apt[@]} -gt 0 ]; then
@@ -37,8 +43,10 @@ if [ ${#need_apt[@]} -gt 0 ]; then
   command -v apt-get >/dev/null 2>&1 || die "apt-get not found: install ${need_apt[*]} by hand"
   sudo_cmd=""
   [ "$(id -u)" -eq 0 ] || sudo_cmd="sudo"
-  $sudo_cmd apt-get update -qq || die "apt-get update failed: check the network to Debian's mirrors"
-  DEBIAN_FRONTEND=noninteractive $sudo_cmd apt-get install -y -qq "${need_apt[@]}" >/dev/null \
+  # Wait for another apt-get (up to 10 minutes) instead of failing on dpkg's lock.
+  apt_wait=(-o DPkg::Lock::Timeout=600)
+  $sudo_cmd apt-get "${apt_wait[@]}" update -qq || die "apt-get update failed: check the network to Debian's mirrors"
+  DEBIAN_FRONTEND=noninteractive $sudo_cmd apt-get "${apt_wait[@]}" install -y -qq "${need_apt[@]}" >/dev/null \
     || die "apt-get install ${need_apt[*]} failed"
 fi
 
