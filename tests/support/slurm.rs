@@ -1,0 +1,439 @@
+//! A private one-node SLURM cluster for integration tests (std only).
+//!
+//! Include it from a test file with
+//!
+//! ```ignore
+//! #[path = "support/slurm.rs"]
+//! mod slurm_support;
+//! use slurm_support::SlurmCluster;
+//! ```
+//!
+//! [`SlurmCluster::start`] runs Debian's `munged`, `slurmctld` and `slurmd` (slurm-wlm
+//! 22.05) in the foreground as children of the test, every file in a private temporary
+//! directory: a fresh 1 KB munge key and munged's socket, `slurm.conf` (controller and
+//! node on 127.0.0.1, free ports, no accounting, no root-only plugins:
+//! `proctrack/linuxproc`, `task/none`), state, spool, pid and log files. Clients
+//! (`sbatch`, `squeue`, `scontrol`, `scancel`) get `SLURM_CONF` from [`SlurmCluster::command`].
+//! Drop cancels every job, waits for them to end (so no `slurmstepd` or job process is
+//! left), stops the three daemons and removes the directory, also when the test panics.
+//! A missing binary makes the test FAIL ("... not found: run scripts/setup.sh"), it is
+//! never skipped. SlurmUser is the test's user: root here (munged then needs `--force`).
+#![allow(dead_code)]
+
+use std::fs;
+use std::io::{self, Read};
+use std::net::{Ipv4Addr, TcpListener};
+use std::os::unix::fs::{DirBuilderExt, OpenOptionsExt, PermissionsExt};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+/// How long `start` waits for the controller and the node to come up.
+pub const READY_TIMEOUT: Duration = Duration::from_secs(60);
+
+static NEXT_ID: AtomicUsize = AtomicUsize::new(0);
+
+/// A running one-node SLURM on 127.0.0.1; Drop stops it.
+pub struct SlurmCluster {
+    dir: PathBuf,
+    node: String,
+    cpus: usize,
+    /// munged, slurmctld, slurmd (stopped in reverse order).
+    daemons: Vec<(&'static str, Child)>,
+}
+
+/// A job's state as `scontrol show job` gives it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct JobInfo {
+    /// PENDING, RUNNING, COMPLETED, FAILED, CANCELLED, TIMEOUT, REQUEUED, ...
+    pub state: String,
+    /// How often the job was requeued.
+    pub restarts: u32,
+    /// `ExitCode=status:signal`.
+    pub exit_code: String,
+}
+
+impl JobInfo {
+    /// Whether the job is over (will not run again).
+    pub fn is_final(&self) -> bool {
+        !matches!(
+            self.state.as_str(),
+            "PENDING" | "RUNNING" | "REQUEUED" | "CONFIGURING" | "COMPLETING" | "SUSPENDED"
+        )
+    }
+}
+
+impl SlurmCluster {
+    /// Starts munged, slurmctld and slurmd; returns once the node is idle.
+    pub fn start() -> Self {
+        let dir = private_temp_dir();
+        let node = short_hostname();
+        let cpus = std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1);
+        let mut c = SlurmCluster {
+            dir,
+            node,
+            cpus,
+            daemons: Vec::new(),
+        };
+        for d in ["state", "spool"] {
+            fs::create_dir(c.dir.join(d)).expect("create the state/spool folders");
+        }
+        let mut key = vec![0u8; 1024];
+        fs::File::open("/dev/urandom")
+            .and_then(|mut f| f.read_exact(&mut key))
+            .expect("read /dev/urandom");
+        write_private(&c.dir.join("munge.key"), &key).expect("write munge.key");
+
+        let d = c.dir.display().to_string();
+        let munged = c.spawn(
+            "munged",
+            &[
+                "--foreground",
+                "--force",
+                &format!("--key-file={d}/munge.key"),
+                &format!("--socket={d}/munge.socket"),
+                &format!("--pid-file={d}/munged.pid"),
+                &format!("--seed-file={d}/munged.seed"),
+                &format!("--log-file={d}/munged.log"),
+            ],
+        );
+        c.daemons.push(("munged", munged));
+        c.wait_until("munged's socket", |c| c.dir.join("munge.socket").exists());
+
+        let ctld_port = free_port();
+        let slurmd_port = loop {
+            let p = free_port();
+            if p != ctld_port {
+                break p;
+            }
+        };
+        c.write_conf(ctld_port, slurmd_port);
+        let conf = c.conf().display().to_string();
+        let ctld = c.spawn("slurmctld", &["-D", "-c", "-f", &conf]);
+        c.daemons.push(("slurmctld", ctld));
+        c.wait_until("slurmctld to answer", |c| {
+            c.command("scontrol")
+                .arg("ping")
+                .output()
+                .is_ok_and(|o| String::from_utf8_lossy(&o.stdout).contains("is UP"))
+        });
+        let node = c.node.clone();
+        let slurmd = c.spawn("slurmd", &["-D", "-f", &conf, "-N", &node]);
+        c.daemons.push(("slurmd", slurmd));
+        c.wait_until("the node to be idle", |c| {
+            c.command("sinfo")
+                .args(["-h", "-N", "-o", "%T"])
+                .output()
+                .is_ok_and(|o| String::from_utf8_lossy(&o.stdout).trim() == "idle")
+        });
+        c
+    }
+
+    /// The cluster's private directory (config, state, logs).
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// The node's name (this host's short name) and CPU count.
+    pub fn node(&self) -> (&str, usize) {
+        (&self.node, self.cpus)
+    }
+
+    /// `slurm.conf`.
+    pub fn conf(&self) -> PathBuf {
+        self.dir.join("slurm.conf")
+    }
+
+    /// A SLURM client command (`sbatch`, `squeue`, ...) pointed at this cluster.
+    pub fn command(&self, program: &str) -> Command {
+        let mut c = Command::new(program);
+        c.env("SLURM_CONF", self.conf())
+            .stdin(Stdio::null())
+            // A SLURM job's variables in the test's own environment would leak into sbatch.
+            .env_remove("SLURM_JOB_ID")
+            .env_remove("SBATCH_PARTITION");
+        c
+    }
+
+    /// `sbatch --parsable ARGS...` (with `envs` set); returns the job id.
+    pub fn sbatch(&self, args: &[&str], envs: &[(&str, &str)]) -> u64 {
+        let mut c = self.command("sbatch");
+        c.arg("--parsable").args(args);
+        for (k, v) in envs {
+            c.env(k, v);
+        }
+        let out = run(&mut c, "sbatch");
+        let id = String::from_utf8_lossy(&out.stdout).trim().to_string();
+        id.split(';')
+            .next()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or_else(|| panic!("sbatch printed {id:?}, not a job id"))
+    }
+
+    /// The job's state, restart count and exit code (`scontrol show job`).
+    pub fn job(&self, id: u64) -> JobInfo {
+        let out = run(
+            self.command("scontrol")
+                .args(["show", "job", &id.to_string()]),
+            "scontrol show job",
+        );
+        let text = String::from_utf8_lossy(&out.stdout);
+        let field = |name: &str| {
+            text.split_whitespace()
+                .find_map(|w| w.strip_prefix(&format!("{name}=")).map(str::to_string))
+                .unwrap_or_default()
+        };
+        JobInfo {
+            state: field("JobState"),
+            restarts: field("Restarts").parse().unwrap_or(0),
+            exit_code: field("ExitCode"),
+        }
+    }
+
+    /// Waits until `done(job)` holds; panics after `timeout` with the controller's log.
+    pub fn wait_job(&self, id: u64, timeout: Duration, done: impl Fn(&JobInfo) -> bool) -> JobInfo {
+        let t = Instant::now();
+        loop {
+            let j = self.job(id);
+            if done(&j) {
+                return j;
+            }
+            assert!(
+                t.elapsed() < timeout,
+                "job {id} still {j:?} after {timeout:?}; slurmctld's log:\n{}",
+                self.log_tail("slurmctld.log")
+            );
+            std::thread::sleep(Duration::from_millis(200));
+        }
+    }
+
+    /// Waits for the job to end (any final state).
+    pub fn wait_final(&self, id: u64, timeout: Duration) -> JobInfo {
+        self.wait_job(id, timeout, JobInfo::is_final)
+    }
+
+    /// Runs `scontrol ARGS...`, panicking on failure.
+    pub fn scontrol(&self, args: &[&str]) {
+        run(self.command("scontrol").args(args), "scontrol");
+    }
+
+    /// Runs `scancel ARGS...`, panicking on failure.
+    pub fn scancel(&self, args: &[&str]) {
+        run(self.command("scancel").args(args), "scancel");
+    }
+
+    /// The last lines of a daemon's log (`slurmctld.log`, `slurmd.log`).
+    pub fn log_tail(&self, name: &str) -> String {
+        let log = fs::read_to_string(self.dir.join(name)).unwrap_or_default();
+        let lines: Vec<&str> = log.lines().collect();
+        lines[lines.len().saturating_sub(30)..].join("\n")
+    }
+
+    fn write_conf(&self, ctld_port: u16, slurmd_port: u16) {
+        let d = self.dir.display();
+        let user = current_user();
+        let conf = format!(
+            "# A private one-node cluster of tests/support/slurm.rs\n\
+             ClusterName=deepgatest\n\
+             SlurmctldHost={node}(127.0.0.1)\n\
+             SlurmctldPort={ctld_port}\n\
+             SlurmdPort={slurmd_port}\n\
+             SlurmUser={user}\n\
+             SlurmdUser={user}\n\
+             AuthType=auth/munge\n\
+             CredType=cred/munge\n\
+             AuthInfo=socket={d}/munge.socket\n\
+             StateSaveLocation={d}/state\n\
+             SlurmdSpoolDir={d}/spool\n\
+             SlurmctldPidFile={d}/slurmctld.pid\n\
+             SlurmdPidFile={d}/slurmd.pid\n\
+             SlurmctldLogFile={d}/slurmctld.log\n\
+             SlurmdLogFile={d}/slurmd.log\n\
+             ProctrackType=proctrack/linuxproc\n\
+             TaskPlugin=task/none\n\
+             JobAcctGatherType=jobacct_gather/none\n\
+             AccountingStorageType=accounting_storage/none\n\
+             MpiDefault=none\n\
+             SwitchType=switch/none\n\
+             MailProg=/bin/true\n\
+             SelectType=select/cons_tres\n\
+             SelectTypeParameters=CR_CPU\n\
+             ReturnToService=2\n\
+             SchedulerType=sched/builtin\n\
+             KillWait=5\n\
+             MinJobAge=600\n\
+             NodeName={node} NodeAddr=127.0.0.1 CPUs={cpus} State=UNKNOWN\n\
+             PartitionName=test Nodes={node} Default=YES MaxTime=INFINITE State=UP\n",
+            node = self.node,
+            cpus = self.cpus,
+        );
+        fs::write(self.conf(), conf).expect("write slurm.conf");
+        // slurmd refuses a config that others may write.
+        fs::set_permissions(self.conf(), fs::Permissions::from_mode(0o644)).expect("chmod");
+    }
+
+    fn spawn(&self, program: &str, args: &[&str]) -> Child {
+        let log = fs::File::create(self.dir.join(format!("{program}.out"))).expect("daemon log");
+        let err = log.try_clone().expect("daemon log");
+        let mut c = Command::new(find_daemon(program));
+        c.args(args)
+            .env("SLURM_CONF", self.conf())
+            .stdin(Stdio::null())
+            .stdout(log)
+            .stderr(err);
+        match c.spawn() {
+            Ok(child) => child,
+            Err(e) if e.kind() == io::ErrorKind::NotFound => {
+                panic!("{program} not found: run scripts/setup.sh (slurm-wlm, munge)")
+            }
+            Err(e) => panic!("could not run {program}: {e}"),
+        }
+    }
+
+    fn wait_until(&mut self, what: &str, done: impl Fn(&Self) -> bool) {
+        let t = Instant::now();
+        while !done(self) {
+            for (name, child) in &mut self.daemons {
+                if let Ok(Some(status)) = child.try_wait() {
+                    let out = fs::read_to_string(self.dir.join(format!("{name}.out")))
+                        .unwrap_or_default();
+                    panic!("{name} exited ({status}) while waiting for {what}:\n{out}");
+                }
+            }
+            assert!(
+                t.elapsed() < READY_TIMEOUT,
+                "timed out waiting for {what}; slurmctld:\n{}\nslurmd:\n{}",
+                self.log_tail("slurmctld.log"),
+                self.log_tail("slurmd.log")
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+
+    /// Cancels every job and waits until the controller lists none running.
+    fn cancel_all(&self) {
+        let listed = |c: &Self| {
+            c.command("squeue")
+                .args(["-h", "-o", "%i"])
+                .output()
+                .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+                .unwrap_or_default()
+        };
+        let jobs = listed(self);
+        if jobs.is_empty() {
+            return;
+        }
+        let _ = self
+            .command("scancel")
+            .args(jobs.split_whitespace())
+            .output();
+        let t = Instant::now();
+        while !listed(self).is_empty() && t.elapsed() < Duration::from_secs(60) {
+            std::thread::sleep(Duration::from_millis(200));
+        }
+    }
+}
+
+impl Drop for SlurmCluster {
+    fn drop(&mut self) {
+        if self.daemons.len() == 3 {
+            self.cancel_all();
+        }
+        // slurmd, slurmctld, munged: SIGTERM (a clean shutdown), then SIGKILL.
+        while let Some((_, mut child)) = self.daemons.pop() {
+            let _ = Command::new("kill")
+                .args(["-TERM", &child.id().to_string()])
+                .output();
+            let t = Instant::now();
+            while matches!(child.try_wait(), Ok(None)) && t.elapsed() < Duration::from_secs(10) {
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+        let _ = fs::remove_dir_all(&self.dir);
+    }
+}
+
+/// Runs a client command, panicking with its stderr when it fails.
+fn run(c: &mut Command, what: &str) -> Output {
+    let out = c
+        .output()
+        .unwrap_or_else(|e| panic!("{what}: {e} (run scripts/setup.sh for slurm-wlm)"));
+    assert!(
+        out.status.success(),
+        "{what} failed ({}): {}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// slurmctld, slurmd and munged live in /usr/sbin, which a user's PATH may lack.
+fn find_daemon(program: &str) -> PathBuf {
+    let path = std::env::var_os("PATH").unwrap_or_default();
+    std::env::split_paths(&path)
+        .chain([PathBuf::from("/usr/sbin"), PathBuf::from("/sbin")])
+        .map(|d| d.join(program))
+        .find(|p| p.is_file())
+        .unwrap_or_else(|| panic!("{program} not found: run scripts/setup.sh (slurm-wlm, munge)"))
+}
+
+fn short_hostname() -> String {
+    let out = Command::new("hostname")
+        .arg("-s")
+        .output()
+        .expect("run hostname -s");
+    let name = String::from_utf8_lossy(&out.stdout).trim().to_string();
+    assert!(!name.is_empty(), "hostname -s printed nothing");
+    name
+}
+
+fn current_user() -> String {
+    let out = Command::new("id").arg("-un").output().expect("run id -un");
+    String::from_utf8_lossy(&out.stdout).trim().to_string()
+}
+
+/// A port that was free on 127.0.0.1 a moment ago.
+pub fn free_port() -> u16 {
+    let listener = TcpListener::bind((Ipv4Addr::LOCALHOST, 0)).expect("bind 127.0.0.1:0");
+    listener.local_addr().expect("local_addr").port()
+}
+
+fn write_private(path: &Path, contents: &[u8]) -> io::Result<()> {
+    use std::io::Write;
+    let mut f = fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .open(path)?;
+    f.write_all(contents)
+}
+
+fn private_temp_dir() -> PathBuf {
+    let nanos = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.subsec_nanos())
+        .unwrap_or(0);
+    let base = std::env::temp_dir();
+    for attempt in 0..100u32 {
+        let dir = base.join(format!(
+            "deepga-slurm-test-{}-{}-{}",
+            std::process::id(),
+            NEXT_ID.fetch_add(1, Ordering::Relaxed),
+            nanos.wrapping_add(attempt)
+        ));
+        match fs::DirBuilder::new().mode(0o755).create(&dir) {
+            Ok(()) => return dir,
+            Err(e) if e.kind() == io::ErrorKind::AlreadyExists => continue,
+            Err(e) => panic!("create {}: {e}", dir.display()),
+        }
+    }
+    panic!(
+        "could not create a temporary directory under {}",
+        base.display()
+    );
+}
