@@ -76,7 +76,7 @@ set -euo pipefail
 
 log() { printf 'deepga-cluster: %s\n' "$*" >&2; }
 die() { printf 'deepga-cluster: error: %s\n' "$*" >&2; exit 1; }
-usage="usage: sbatch $0 train CONFIG.toml RUN_DIR [deepga train arguments] | study PLAN.toml [deepga study arguments]"
+usage="usage: sbatch scripts/slurm/deepga-cluster.sbatch train CONFIG.toml RUN_DIR [deepga train arguments] | study PLAN.toml [deepga study arguments]"
 
 [ -n "${SLURM_JOB_ID:-}" ] || die "not inside a SLURM job: submit with sbatch ($usage)"
 [ $# -ge 2 ] || die "$usage"
