@@ -29,6 +29,7 @@ pub mod ga;
 pub mod genome;
 pub mod nn;
 pub mod output;
+pub mod provenance;
 pub mod rc;
 pub mod report;
 pub mod seed;

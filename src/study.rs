@@ -38,6 +38,7 @@
 use crate::config::{Config, ConfigError, DEFAULT_CONFIG};
 use crate::ga::log::{CONFIG_FILE, EVAL_FILE};
 use crate::ga::run::{load_state, resume, train, RunError, RunOptions};
+use crate::output::{FileError, FolderLock};
 use crate::report::{self, ReportError, TableReport};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
@@ -131,6 +132,9 @@ pub enum Action {
     Resume,
     /// No folder yet: train.
     Train,
+    /// Another process (a second study, a `deepga resume`) is writing the folder: left
+    /// to it.
+    Held,
 }
 
 impl Action {
@@ -139,6 +143,7 @@ impl Action {
             Action::Skip => "finished, skipped",
             Action::Resume => "resuming",
             Action::Train => "training",
+            Action::Held => "held by another process, skipped",
         }
     }
 }
@@ -260,6 +265,9 @@ pub fn action(run: &PlannedRun) -> Result<Action, StudyError> {
     if !run.dir.exists() {
         return Ok(Action::Train);
     }
+    if FolderLock::holder(&run.dir).is_some() {
+        return Ok(Action::Held);
+    }
     if !run.dir.join(CONFIG_FILE).is_file() {
         return Err(StudyError::NotARun(run.dir.clone()));
     }
@@ -292,7 +300,7 @@ pub fn run_one(run: &PlannedRun, action: Action, opts: &RunOptions) -> Result<()
         source: Box::new(source),
     };
     match action {
-        Action::Skip => Ok(()),
+        Action::Skip | Action::Held => Ok(()),
         Action::Resume => resume(&run.dir, opts).map_err(wrap),
         Action::Train => {
             let root = run.dir.parent().unwrap_or(Path::new("."));
@@ -328,6 +336,17 @@ impl StudyReport {
     }
 }
 
+/// Whether another process holds `dir`, allowing it a second to take the lock of the
+/// folder it has just created (`train` creates the folder, then locks it).
+fn held_by_another(dir: &Path) -> bool {
+    (0..20).any(|i| {
+        if i > 0 {
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+        FolderLock::holder(dir).is_some()
+    })
+}
+
 /// Runs a plan: every run in plan order (`on_run` is told each one before it starts),
 /// then the table and the plots over the results tree. A stop request (Ctrl-C) ends
 /// the study after the current run's checkpoint, without the report.
@@ -346,11 +365,31 @@ pub fn run_study(
         if crate::ga::stop_requested() {
             return Ok(StudyReport::stopped(done));
         }
+        // Another study on the same plan may have taken or finished the run since.
+        let act = if act == Action::Skip {
+            act
+        } else {
+            action(&run)?
+        };
         on_run(i, n, &run, act);
-        run_one(&run, act, opts)?;
+        let act = match run_one(&run, act, opts) {
+            // Taken by another process between the check and the start: its lock
+            // (`resume`) or its new folder (`train`).
+            Err(StudyError::Run { source, .. })
+                if matches!(
+                    *source,
+                    RunError::File(FileError::Locked { .. } | FileError::Exists(_))
+                ) && held_by_another(&run.dir) =>
+            {
+                on_run(i, n, &run, Action::Held);
+                Action::Held
+            }
+            r => r.map(|()| act)?,
+        };
         done.push((run, act));
     }
-    if crate::ga::stop_requested() {
+    // The report waits for every run: the runs other processes hold are not finished.
+    if crate::ga::stop_requested() || done.iter().any(|(_, a)| *a == Action::Held) {
         return Ok(StudyReport::stopped(done));
     }
     let out = plan.results.join("report");

@@ -280,17 +280,15 @@ fn a_redis_restart_is_survived() {
 
 /// A worker's one-line error (it exits non-zero).
 fn worker_error(server: &RedisServer, env_password: Option<&str>) -> String {
-    let mut c = command(
-        server,
-        &[
-            "worker",
-            "--redis",
-            &server.url(),
-            "--threads",
-            "1",
-            "--quiet",
-        ],
-    );
+    worker_error_with(server, env_password, &[])
+}
+
+/// A worker's one-line error, with extra flags.
+fn worker_error_with(server: &RedisServer, env_password: Option<&str>, extra: &[&str]) -> String {
+    let url = server.url();
+    let mut args = vec!["worker", "--redis", &url, "--threads", "1", "--quiet"];
+    args.extend_from_slice(extra);
+    let mut c = command(server, &args);
     if let Some(pw) = env_password {
         c.env("DEEPGA_REDIS_PASSWORD", pw);
     }
@@ -316,13 +314,16 @@ fn worker_error(server: &RedisServer, env_password: Option<&str>) -> String {
 }
 
 #[test]
-fn workers_refuse_other_versions_and_config_hashes() {
+fn workers_refuse_other_builds_and_config_hashes() {
     use redis::Commands;
     let server = RedisServer::start_with_user("deepga", &redis_support::random_password());
     let mut con = connection(&server);
     let cfg = Config::from_str_with(DEFAULT_CONFIG, "test", &tiny(600, 1)).unwrap();
+    // The same package version, another build id: another build of the sources.
+    let other = format!("{}+0000000000000000", env!("CARGO_PKG_VERSION"));
+    assert_ne!(other, deepga::cluster::VERSION);
     let mut run = deepga::cluster::RunInfo {
-        version: "0.0.0-other".into(),
+        version: other.clone(),
         run_id: "r".into(),
         session: "s1".into(),
         config: cfg.to_toml(),
@@ -334,9 +335,56 @@ fn workers_refuse_other_versions_and_config_hashes() {
         .unwrap();
     let err = worker_error(&server, None);
     assert!(
-        err.contains("deepga 0.0.0-other") && err.contains("same version"),
+        err.contains(&format!("deepga {other}")) && err.contains("same sources"),
         "{err}"
     );
+    // --allow-other-build does not cover libtorch's convolutions (the default config's)...
+    let err = worker_error_with(&server, None, &["--allow-other-build"]);
+    assert!(err.contains("libtorch's convolutions"), "{err}");
+    // ...and serves a run on the direct convolutions, saying so.
+    let direct = Config::from_str_with(
+        DEFAULT_CONFIG,
+        "test",
+        &[tiny(600, 1), vec!["net.conv_impl=direct".into()]].concat(),
+    )
+    .unwrap();
+    let direct_run = deepga::cluster::RunInfo {
+        config: direct.to_toml(),
+        config_hash: direct.hash(),
+        ..run.clone()
+    };
+    let _: () = con
+        .set(
+            deepga::cluster::RUN_KEY,
+            serde_json::to_vec(&direct_run).unwrap(),
+        )
+        .unwrap();
+    let url = server.url();
+    let mut child = command(
+        &server,
+        &[
+            "worker",
+            "--redis",
+            &url,
+            "--threads",
+            "1",
+            "--allow-other-build",
+        ],
+    )
+    .stdout(Stdio::null())
+    .stderr(Stdio::piped())
+    .spawn()
+    .unwrap();
+    let mut stderr = std::io::BufReader::new(child.stderr.take().unwrap());
+    let mut said = String::new();
+    let t = Instant::now();
+    while !said.contains("another build") {
+        assert!(t.elapsed() < Duration::from_secs(60), "no word: {said}");
+        assert!(child.try_wait().unwrap().is_none(), "it must serve: {said}");
+        std::io::BufRead::read_line(&mut stderr, &mut said).unwrap();
+    }
+    let _ = child.kill();
+    let _ = child.wait();
 
     run.version = deepga::cluster::VERSION.into();
     let _: () = con

@@ -168,3 +168,145 @@ fn bad_plans_are_refused_with_the_problem_named() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The log rows' generations and the elite chains: what two writers would duplicate.
+fn run_outcome(dir: &Path) -> (Vec<String>, String) {
+    let log: Vec<String> = std::fs::read_to_string(dir.join("log.csv"))
+        .unwrap()
+        .lines()
+        .map(|l| l.split(',').take(8).collect::<Vec<_>>().join(","))
+        .collect();
+    let eval = std::fs::read_to_string(dir.join("eval.json")).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&eval).unwrap();
+    (log, v["scores"].to_string())
+}
+
+#[test]
+fn two_studies_on_one_plan_share_its_runs_and_never_write_one_folder_twice() {
+    let dir = tmp("two");
+    let plan = write_plan(&dir);
+    let p = plan.display().to_string();
+    let spawn = || {
+        Command::new(env!("CARGO_BIN_EXE_deepga"))
+            .args(["study", "--quiet", &p])
+            .output()
+            .unwrap()
+    };
+    let (a, b) = std::thread::scope(|s| {
+        let a = s.spawn(spawn);
+        let b = s.spawn(spawn);
+        (a.join().unwrap(), b.join().unwrap())
+    });
+    let text = |o: &std::process::Output| {
+        format!(
+            "{}{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        )
+    };
+    let (ta, tb) = (text(&a), text(&b));
+    assert!(a.status.success(), "{ta}");
+    assert!(b.status.success(), "{tb}");
+    assert!(
+        ta.contains("held by another process") || tb.contains("held by another process"),
+        "one study must find a run the other holds:\n{ta}\n{tb}"
+    );
+    // A third invocation finds every run finished and writes the report.
+    let (ok, text) = deepga(&["study", "--quiet", &p]);
+    assert!(ok, "{text}");
+    assert_eq!(text.matches("finished, skipped").count(), 12, "{text}");
+    // Every run equals the same run made alone, so no generation was written twice.
+    let results = dir.join("results");
+    let alone = tmp("two-alone");
+    for (game, variant, seed) in [("frostbite", "standard", 1), ("breakout", "rs", 2)] {
+        let run = results.join(format!("{game}/{variant}/{game}-{variant}-seed-{seed}"));
+        let mut args = vec![
+            "train".to_string(),
+            "--quiet".into(),
+            "--seed".into(),
+            seed.to_string(),
+        ];
+        let mut sets: Vec<String> = SET.iter().map(|s| s.to_string()).collect();
+        sets.push(format!("env.game=\"{game}\""));
+        if variant == "rs" {
+            sets.push("ga.algorithm=\"random_search\"".into());
+        }
+        for s in sets {
+            args.extend(["--set".into(), s]);
+        }
+        let d = alone.join(format!("{game}-{variant}"));
+        args.extend(["--run-dir".into(), d.display().to_string()]);
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let (ok, text) = deepga(&args);
+        assert!(ok, "{text}");
+        assert_eq!(run_outcome(&run), run_outcome(&d), "{}", run.display());
+    }
+}
+
+#[test]
+fn a_second_resume_of_a_folder_is_refused_and_the_run_is_unchanged() {
+    let dir = tmp("resume2");
+    let run = dir.join("run");
+    let d = run.display().to_string();
+    let mut base = vec!["train", "--quiet", "--seed", "3"];
+    for s in SET.iter() {
+        base.extend(["--set", s]);
+    }
+    let mut args = base.clone();
+    args.extend([
+        "--set",
+        "ga.max_generations=4",
+        "--stop-after",
+        "1",
+        "--run-dir",
+        &d,
+    ]);
+    let (ok, text) = deepga(&args);
+    assert!(ok, "{text}");
+    let spawn = || {
+        Command::new(env!("CARGO_BIN_EXE_deepga"))
+            .args(["resume", "--quiet", &d])
+            .output()
+            .unwrap()
+    };
+    let (a, b) = std::thread::scope(|s| {
+        let a = s.spawn(spawn);
+        let b = s.spawn(spawn);
+        (a.join().unwrap(), b.join().unwrap())
+    });
+    let (ok, refused) = match (a.status.success(), b.status.success()) {
+        (true, false) => (a, b),
+        (false, true) => (b, a),
+        _ => panic!(
+            "exactly one resume must run: {}\n{}",
+            String::from_utf8_lossy(&a.stderr),
+            String::from_utf8_lossy(&b.stderr)
+        ),
+    };
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert_eq!(err.trim_end().lines().count(), 1, "one line: {err}");
+    assert!(
+        err.contains("being written by another deepga process (pid "),
+        "{err}"
+    );
+    assert!(ok.status.success());
+    // The folder equals the same run made without interruption.
+    let alone = dir.join("alone").display().to_string();
+    let mut args = base.clone();
+    args.extend(["--set", "ga.max_generations=4", "--run-dir", &alone]);
+    let (ok, text) = deepga(&args);
+    assert!(ok, "{text}");
+    assert_eq!(run_outcome(&run), run_outcome(Path::new(&alone)));
+    // Each process that wrote the folder is in its provenance, with this build's id.
+    let prov: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("provenance.json")).unwrap())
+            .unwrap();
+    let sessions = prov["sessions"].as_array().unwrap();
+    let commands: Vec<&str> = sessions
+        .iter()
+        .map(|s| s["command"].as_str().unwrap())
+        .collect();
+    assert_eq!(commands, ["train", "resume"]);
+    assert_eq!(sessions[1]["build_id"], deepga::provenance::BUILD_ID);
+    assert!(!sessions[1]["cpu"].as_str().unwrap().is_empty());
+}

@@ -17,7 +17,9 @@ pub mod train;
 #[derive(Parser)]
 #[command(
     name = "deepga",
-    version,
+    version = deepga::cluster::VERSION,
+    // Read once per process (it names this CPU); clap takes a `&'static str`.
+    long_version = &*Box::leak(deepga::provenance::long_version().into_boxed_str()),
     about = "Deep GA on Atari and the River Crossing Task, with recurrent convolution"
 )]
 struct Cli {
@@ -167,6 +169,11 @@ pub enum Cmd {
         /// Hide the status line.
         #[arg(long)]
         quiet: bool,
+        /// Serve runs of another deepga build (another `deepga --version` build id) when
+        /// they use net.conv_impl = "direct", whose bits are the same on every build and
+        /// CPU; runs on libtorch's convolutions are still refused.
+        #[arg(long)]
+        allow_other_build: bool,
     },
     /// Export an elite's weights (safetensors, PyTorch layout) and a JSON architecture file.
     Export {
@@ -310,6 +317,7 @@ pub fn run() -> Result<ExitCode> {
             threads,
             name,
             quiet,
+            allow_other_build,
         } => {
             let opts = deepga::cluster::worker::WorkerOptions {
                 cluster: deepga::cluster::ClusterOptions::from_env(&redis)?,
@@ -318,6 +326,7 @@ pub fn run() -> Result<ExitCode> {
                 simulate: false,
                 quiet,
                 stop: None,
+                allow_other_build,
             };
             deepga::cluster::worker::serve(&opts)?;
         }

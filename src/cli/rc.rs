@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use anyhow::{bail, Result};
-use deepga::output::{create_new_dir as create_out_dir, write_atomic};
+use deepga::output::{create_new_dir as create_out_dir, write_atomic, FolderLock};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use deepga::rc::agents::{play_world, ModularAgent, WorldResult};
@@ -371,6 +371,8 @@ fn cmd_evolve(
     let dir =
         out.unwrap_or_else(|| PathBuf::from(format!("results/rc/{}/seed_{}", cfg.name, seed)));
     create_out_dir(&dir)?;
+    let _lock = FolderLock::acquire(&dir)?;
+    deepga::provenance::record(&dir, "rc evolve")?;
     let template = cfg.template()?;
     eprintln!(
         "rc evolve: {} seed {} ({} genes, population {}, cap {}) -> {}",
@@ -433,6 +435,8 @@ fn cmd_experiment(
         ))
     });
     create_out_dir(&dir)?;
+    let _lock = FolderLock::acquire(&dir)?;
+    deepga::provenance::record(&dir, "rc experiment")?;
     std::fs::create_dir_all(dir.join("genomes"))?;
     let template = cfg.template()?;
     write_atomic(&dir.join("config.toml"), toml::to_string(&cfg)?.as_bytes())?;

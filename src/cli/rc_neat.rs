@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use deepga::output::{create_new_dir as create_out_dir, write_atomic};
+use deepga::output::{create_new_dir as create_out_dir, write_atomic, FolderLock};
 use deepga::rc::hyperneat::{Substrate, WEIGHT_SCALE};
 use deepga::rc::neat::genome::Genome;
 use deepga::rc::neat::run::{
@@ -264,6 +264,8 @@ pub fn cmd_evolve(
         ))
     });
     create_out_dir(&dir)?;
+    let _lock = FolderLock::acquire(&dir)?;
+    deepga::provenance::record(&dir, "rc evolve")?;
     write_atomic(&dir.join("config.toml"), toml::to_string(&cfg)?.as_bytes())?;
     eprintln!(
         "rc evolve: {} ({:?}) seed {seed} on {n}x{n}, population {}, cap {} -> {}",
@@ -308,6 +310,8 @@ pub fn cmd_resume(dir: &Path, worlds: usize) -> Result<()> {
     let cfg: NeatConfig =
         toml::from_str(&text).with_context(|| format!("{}", cfg_path.display()))?;
     cfg.validate()?;
+    let _lock = FolderLock::acquire(dir)?;
+    deepga::provenance::record(dir, "rc resume")?;
     // A process killed inside an atomic write left its temporary file behind.
     deepga::output::remove_stale_temps(dir)?;
     let plan_path = dir.join(EXPERIMENT_FILE);
@@ -381,6 +385,8 @@ pub fn cmd_experiment(
         ))
     });
     create_out_dir(&dir)?;
+    let _lock = FolderLock::acquire(&dir)?;
+    deepga::provenance::record(&dir, "rc experiment")?;
     write_atomic(&dir.join("config.toml"), toml::to_string(&cfg)?.as_bytes())?;
     let plan = ExperimentPlan {
         first,

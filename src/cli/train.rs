@@ -105,6 +105,17 @@ pub fn study(plan_path: &Path, quiet: bool, cluster: &ClusterArgs) -> Result<()>
             run.dir.display()
         );
     })?;
+    let held = rep
+        .runs
+        .iter()
+        .filter(|(_, a)| *a == deepga::study::Action::Held)
+        .count();
+    if held > 0 && !deepga::ga::stop_requested() {
+        println!(
+            "study: {held} runs are being written by other processes: run the same command when they have finished for the report"
+        );
+        return Ok(());
+    }
     if rep.stopped {
         println!(
             "study stopped after {} runs: run the same command to continue",

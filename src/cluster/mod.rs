@@ -28,8 +28,10 @@ use std::time::Duration;
 pub mod master;
 pub mod worker;
 
-/// This build's version: masters and workers of different versions refuse each other.
-pub const VERSION: &str = env!("CARGO_PKG_VERSION");
+/// This build's version and build id (`provenance::BUILD_ID`: a hash of the sources,
+/// `Cargo.lock` and compiler): masters and workers of different builds refuse each other
+/// (a worker's `--allow-other-build` relaxes that for direct convolutions).
+pub const VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "+", env!("DEEPGA_BUILD_ID"));
 /// The run being served: [`RunInfo`] as JSON.
 pub const RUN_KEY: &str = "deepga:run";
 /// The batch being played: [`BatchInfo`] as JSON.

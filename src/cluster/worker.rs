@@ -6,6 +6,7 @@ use super::{
 use crate::config::Config;
 use crate::eval::{Episode, Worker};
 use crate::genome::{Genome, ParamCache};
+use crate::nn::ConvImpl;
 use indicatif::{ProgressBar, ProgressStyle};
 use redis::streams::{StreamId, StreamReadOptions, StreamReadReply};
 use redis::{Commands, Connection, RedisError};
@@ -27,6 +28,10 @@ pub struct WorkerOptions {
     pub quiet: bool,
     /// Set to stop serving (in-process workers of the bench); `None`: serve forever.
     pub stop: Option<Arc<AtomicBool>>,
+    /// Serve runs of another deepga build, if they use `net.conv_impl = "direct"`
+    /// (deepga's own convolutions, whose bits are tested to be the same on every CPU and
+    /// kernel set); runs on libtorch's convolutions are refused all the same.
+    pub allow_other_build: bool,
 }
 
 /// What a worker process has done.
@@ -80,8 +85,21 @@ pub fn serve(opts: &WorkerOptions) -> Result<Arc<Counters>, ClusterError> {
             }
             Some(Ok(run)) => run,
         };
-        check_version(&run.version, &format!("run {}", run.run_id))?;
+        let what = format!("run {}", run.run_id);
+        check_version(&run.version, &what, opts.allow_other_build)?;
         let cfg = Config::from_str_with(&run.config, "the run's config", &[])?;
+        if run.version != VERSION {
+            if cfg.net.conv_impl != ConvImpl::Direct {
+                return Err(ClusterError::Version(format!(
+                    "{what} comes from deepga {}, this worker is deepga {VERSION}, and it uses libtorch's convolutions, whose bits depend on the build: run the same build on every machine (--allow-other-build serves only net.conv_impl = \"direct\")",
+                    run.version
+                )));
+            }
+            eprintln!(
+                "{who}: serving {what} of another build ({}, this worker is {VERSION}) with --allow-other-build: its direct convolutions give the same bits",
+                run.version
+            );
+        }
         if cfg.hash() != run.config_hash {
             return Err(ClusterError::ConfigHash(format!(
                 "run {} announces config hash {}, but its config hashes to {} here: run every machine on the same deepga build",
@@ -102,10 +120,12 @@ pub fn serve(opts: &WorkerOptions) -> Result<Arc<Counters>, ClusterError> {
     Ok(counters)
 }
 
-fn check_version(theirs: &str, what: &str) -> Result<(), ClusterError> {
-    if theirs != VERSION {
+/// Refuses work from another build (`VERSION` carries the build id) unless
+/// `allow_other` (`--allow-other-build`; the run's config is checked by the caller).
+fn check_version(theirs: &str, what: &str, allow_other: bool) -> Result<(), ClusterError> {
+    if theirs != VERSION && !allow_other {
         return Err(ClusterError::Version(format!(
-            "{what} comes from deepga {theirs}, this worker is deepga {VERSION}: run the same version on every machine"
+            "{what} comes from deepga {theirs}, this worker is deepga {VERSION}: build every machine from the same sources (compare `deepga --version`), or pass --allow-other-build for runs with net.conv_impl = \"direct\""
         )));
     }
     Ok(())
@@ -336,6 +356,7 @@ fn thread_loop(shared: &Shared, worker: &mut Worker, consumer: &str) -> Result<(
         check_version(
             &msg.version,
             &format!("job {} of generation {}", msg.index, msg.generation),
+            shared.opts.allow_other_build,
         )?;
         if msg.session != run.session {
             let now: Option<Result<RunInfo, String>> = link.call(|con| get_json(con, RUN_KEY))?;

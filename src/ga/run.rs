@@ -21,6 +21,7 @@ use crate::genome::param_hash;
 use crate::nn::IoShape;
 use crate::output::{
     append_line, create_new_dir, read_text, remove_stale_temps, timestamp, write_atomic, FileError,
+    FolderLock,
 };
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::path::{Path, PathBuf};
@@ -126,10 +127,20 @@ pub fn train(
     // The evaluator first: an unreachable cluster or a missing ROM leaves no folder.
     let mut eval = evaluator(&cfg, &dir, opts)?;
     create_new_dir(&dir)?;
+    let _lock = FolderLock::acquire(&dir)?;
+    crate::provenance::record(&dir, &session_command("train", opts))?;
     write_atomic(&dir.join(CONFIG_FILE), cfg.to_toml().as_bytes())?;
     start_logs(&dir)?;
     run_loop(GaState::new(cfg), &dir, eval.as_mut(), opts)?;
     Ok(dir)
+}
+
+/// What a session of a run folder did, for `provenance.json`.
+fn session_command(what: &str, opts: &RunOptions) -> String {
+    match &opts.cluster {
+        None => what.to_string(),
+        Some(c) => format!("{what} --redis {}", crate::cluster::redacted(&c.url)),
+    }
 }
 
 /// Empty logs (the CSV with its header) and the elites folder.
@@ -171,6 +182,10 @@ pub fn load_state(dir: &Path) -> Result<GaState, RunError> {
 /// Continues a run from its checkpoint (or from generation 0, see [`load_state`]).
 pub fn resume(dir: &Path, opts: &RunOptions) -> Result<(), RunError> {
     let state = load_state(dir)?;
+    // One writer per folder: a second `resume` (or a study) on it is refused here,
+    // before anything is truncated or removed.
+    let _lock = FolderLock::acquire(dir)?;
+    crate::provenance::record(dir, &session_command("resume", opts))?;
     // A process killed inside an atomic write left its temporary file behind.
     remove_stale_temps(dir)?;
     let elites = dir.join(ELITES_DIR);

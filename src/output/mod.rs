@@ -24,6 +24,81 @@ pub enum FileError {
     },
     #[error("{}: {msg}", path.display())]
     Encode { path: PathBuf, msg: String },
+    #[error("{} is being written by another deepga process ({holder}): wait for it to end or stop it (its lock ends with the process)", path.display())]
+    Locked { path: PathBuf, holder: String },
+}
+
+/// The file whose lock marks a folder's one writer ([`FolderLock`]).
+pub const LOCK_FILE: &str = ".lock";
+
+/// An exclusive lock on a folder, held while this value lives: `flock` on the folder's
+/// [`LOCK_FILE`] (through `std::fs::File::try_lock`), so the kernel releases it when
+/// the process ends, however it ends: a SIGKILL never leaves a stale lock. The file
+/// holds the holder's pid and host for the message a second process gets. `flock` is
+/// per machine on most network file systems: two hosts sharing a results folder over
+/// NFS may both take it (a cluster has one master per run, so this does not arise).
+#[derive(Debug)]
+pub struct FolderLock {
+    _file: std::fs::File,
+}
+
+impl FolderLock {
+    /// Takes the lock of `dir` (which must exist), or fails with [`FileError::Locked`]
+    /// naming the holder.
+    pub fn acquire(dir: &Path) -> Result<Self, FileError> {
+        let path = dir.join(LOCK_FILE);
+        let err = |source| FileError::Write {
+            path: path.clone(),
+            source,
+        };
+        let mut file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .map_err(err)?;
+        match file.try_lock() {
+            Ok(()) => {
+                file.set_len(0).map_err(err)?;
+                writeln!(file, "pid {} on {}", std::process::id(), hostname()).map_err(err)?;
+                Ok(Self { _file: file })
+            }
+            Err(std::fs::TryLockError::WouldBlock) => {
+                let holder = std::fs::read_to_string(&path).unwrap_or_default();
+                let holder = holder.trim();
+                Err(FileError::Locked {
+                    path: dir.to_path_buf(),
+                    holder: if holder.is_empty() {
+                        "a process starting up".into()
+                    } else {
+                        holder.to_string()
+                    },
+                })
+            }
+            Err(std::fs::TryLockError::Error(e)) => Err(err(e)),
+        }
+    }
+
+    /// Whether another process holds the lock of `dir` now (`None` if it does not).
+    pub fn holder(dir: &Path) -> Option<String> {
+        if !dir.join(LOCK_FILE).is_file() {
+            return None;
+        }
+        match Self::acquire(dir) {
+            Err(FileError::Locked { holder, .. }) => Some(holder),
+            _ => None,
+        }
+    }
+}
+
+/// This machine's host name (for messages), or `unknown-host`.
+pub fn hostname() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|h| h.trim().to_string())
+        .ok()
+        .filter(|h| !h.is_empty())
+        .unwrap_or_else(|| "unknown-host".into())
 }
 
 /// A temporary name beside `path`, unique to this process and call.
@@ -189,6 +264,27 @@ pub fn timestamp() -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_folder_has_one_writer_until_its_lock_is_dropped() {
+        let dir = std::env::temp_dir().join(format!("deepga-lock-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        assert_eq!(FolderLock::holder(&dir), None);
+        let lock = FolderLock::acquire(&dir).unwrap();
+        // A second open file description conflicts even within one process.
+        let e = FolderLock::acquire(&dir).unwrap_err();
+        let line = e.to_string();
+        assert!(
+            line.contains(&format!("pid {}", std::process::id())),
+            "{line}"
+        );
+        assert!(matches!(e, FileError::Locked { .. }));
+        assert!(FolderLock::holder(&dir).is_some());
+        drop(lock);
+        assert_eq!(FolderLock::holder(&dir), None);
+        FolderLock::acquire(&dir).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn only_temporary_names_of_other_processes_are_removed() {

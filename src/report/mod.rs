@@ -222,6 +222,10 @@ impl From<FileError> for ReportError {
                 ReportError::Io { path, source }
             }
             FileError::Encode { path, msg } => ReportError::Image { path, msg },
+            FileError::Locked { path, holder } => ReportError::Io {
+                path,
+                source: std::io::Error::other(format!("being written by {holder}")),
+            },
         }
     }
 }

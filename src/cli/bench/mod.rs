@@ -699,30 +699,12 @@ fn rc_section(opts: &BenchOptions, rows: &mut Vec<Row>) -> Result<()> {
 /// The CPU and the kernels deepga picks on it: figures from different machines are
 /// only comparable with this line beside them.
 fn cpu_line() -> String {
-    let model = std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("model name"))
-                .and_then(|l| l.split(':').nth(1))
-                .map(|m| m.trim().to_string())
-        })
-        .unwrap_or_else(|| "unknown".into());
-    #[cfg(target_arch = "x86_64")]
-    let simd = if std::arch::is_x86_feature_detected!("avx512f") {
-        "AVX-512F (batched fc: pairs kernel; direct convolutions: 16 lanes)"
-    } else if std::arch::is_x86_feature_detected!("avx2")
-        && std::arch::is_x86_feature_detected!("fma")
-    {
-        "AVX2 + FMA, no AVX-512 (batched fc: 4 x 3 tiles; direct convolutions: 8 lanes)"
-    } else {
-        "no AVX2 + FMA: the portable kernels (software fma, slow)"
-    };
-    #[cfg(not(target_arch = "x86_64"))]
-    let simd = "not x86-64: the portable kernels";
     format!(
-        "cpu: {model}, {} cores here; kernels: {simd}",
-        std::thread::available_parallelism().map_or(0, |n| n.get())
+        "cpu: {}, {} cores here; kernels: {}; deepga {}",
+        deepga::provenance::cpu_model(),
+        std::thread::available_parallelism().map_or(0, |n| n.get()),
+        deepga::provenance::kernels(),
+        deepga::cluster::VERSION
     )
 }
 
