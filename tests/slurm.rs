@@ -146,7 +146,8 @@ fn assert_completed(cluster: &SlurmCluster, dir: &Path, job: u64) -> String {
     assert_eq!(
         (info.state.as_str(), info.exit_code.as_str()),
         ("COMPLETED", "0:0"),
-        "job {job}: {info:?}; its output:\n{out}"
+        "job {job}: {info:?}; its output:\n{out}\nslurmd's log:\n{}",
+        cluster.log_tail("slurmd.log")
     );
     out
 }
@@ -241,7 +242,10 @@ fn a_study_stopped_by_sigint_before_the_time_limit_requeues_and_equals_the_local
         "the study ended before the stop:\n{out}"
     );
     assert_redis_stopped(&dir);
-    // A requeued job waits about two minutes before it may start again; start it now.
+    // A requeued job waits about two minutes before it may start again; start it now,
+    // once the node has released the first start's allocation (an immediate restart can
+    // race the old batch step's cleanup of its spool folder).
+    cluster.wait_idle(JOB_TIMEOUT);
     cluster.scontrol(&["update", &format!("JobId={job}"), "StartTime=now"]);
     let out = assert_completed(&cluster, &dir, job);
     assert!(out.contains("(restart 1)"), "{out}");
