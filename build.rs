@@ -60,8 +60,26 @@ fn main() {
     println!("cargo:rustc-link-lib=dylib=z");
     println!("cargo:rustc-link-lib=dylib=stdc++");
 
-    // torch-sys links libtorch dynamically but sets no rpath on final binaries.
+    // torch-sys links libtorch dynamically but sets no rpath on final binaries. When
+    // libtorch is inside the clone (`.deps/libtorch`, as `scripts/setup.sh` makes it) the
+    // rpath is first relative to the binary (`$ORIGIN/../../.deps/libtorch/lib`; tests
+    // and examples sit one folder deeper, in `deps/`), so a moved clone still runs; the
+    // absolute path comes last, so a binary copied out of the clone runs too.
     if let Ok(lib) = env::var("DEP_TCH_LIBTORCH_LIB") {
+        let manifest = PathBuf::from(env::var("CARGO_MANIFEST_DIR").unwrap_or_default());
+        let profile = PathBuf::from(env::var("OUT_DIR").unwrap_or_default())
+            .ancestors()
+            .nth(3)
+            .map(Path::to_path_buf);
+        let lib_path = Path::new(&lib);
+        if let Some(profile) = profile.filter(|p| p.starts_with(&manifest)) {
+            if lib_path.starts_with(&manifest) {
+                for dir in [profile.clone(), profile.join("deps")] {
+                    let rel = relative(&dir, lib_path);
+                    println!("cargo:rustc-link-arg=-Wl,-rpath,$ORIGIN/{}", rel.display());
+                }
+            }
+        }
         println!("cargo:rustc-link-arg=-Wl,-rpath,{lib}");
     } else {
         println!("cargo:warning=DEP_TCH_LIBTORCH_LIB not set: binaries need LD_LIBRARY_PATH to find libtorch");
@@ -187,6 +205,21 @@ fn collect_files(dir: &Path, out: &mut Vec<PathBuf>) {
             out.push(p);
         }
     }
+}
+
+/// The path from folder `from` to `to`, both absolute and without `..` (lexical: the
+/// clone's symlinks, such as `.deps/libtorch`, are kept as they are).
+fn relative(from: &Path, to: &Path) -> PathBuf {
+    let (a, b): (Vec<_>, Vec<_>) = (from.components().collect(), to.components().collect());
+    let common = a.iter().zip(&b).take_while(|(x, y)| x == y).count();
+    let mut out = PathBuf::new();
+    for _ in common..a.len() {
+        out.push("..");
+    }
+    for c in &b[common..] {
+        out.push(c);
+    }
+    out
 }
 
 fn which(cmd: &str) -> Option<PathBuf> {

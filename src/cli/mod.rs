@@ -58,6 +58,7 @@ pub enum Cmd {
     /// Activation pictures of an elite: the observation, conv1's maps, the recurrent
     /// layer's maps after iterations 0, 1, 5, 10 and K (thesis Figures 7.3 to 7.5).
     Viz {
+        /// The elite file (`elite.json` or `elites/gen_NNNNN.json` of a run folder).
         elite: PathBuf,
         /// Episode seed.
         #[arg(long, default_value_t = 0)]
@@ -83,6 +84,7 @@ pub enum Cmd {
     },
     /// The RC Task's Robustness Test for a deep-GA elite trained on the pixel RC Task.
     Robustness {
+        /// The elite file of a deep-GA run on the pixel RC Task.
         elite: PathBuf,
         /// Number of fixed worlds (the test uses 10,000).
         #[arg(long, default_value_t = 10_000)]
@@ -90,6 +92,7 @@ pub enum Cmd {
     },
     /// Thesis Table 7.2 from a tree of run folders (text, CSV and Markdown).
     Table {
+        /// A results tree: any folder holding run folders (searched recursively).
         results: PathBuf,
         /// Output folder (default: RESULTS/report).
         #[arg(long)]
@@ -100,6 +103,7 @@ pub enum Cmd {
     },
     /// Thesis Figure 7.2 per game from a tree of run folders (PNG).
     Plot {
+        /// A results tree: any folder holding run folders (searched recursively).
         results: PathBuf,
         /// Output folder (default: RESULTS/report).
         #[arg(long)]
@@ -146,9 +150,12 @@ pub enum Cmd {
     },
     /// Continue a run from its checkpoint.
     Resume {
+        /// The run folder `deepga train` printed.
         run_dir: PathBuf,
+        /// Hide progress bars.
         #[arg(long)]
         quiet: bool,
+        /// Stop after this many generations (the run can be resumed again).
         #[arg(long)]
         stop_after: Option<u64>,
         #[command(flatten)]
@@ -177,6 +184,7 @@ pub enum Cmd {
     },
     /// Export an elite's weights (safetensors, PyTorch layout) and a JSON architecture file.
     Export {
+        /// The elite file to export.
         elite: PathBuf,
         /// Output path without extension (default: next to the elite).
         #[arg(long)]
