@@ -238,3 +238,60 @@ fn a_checkpoint_with_an_empty_seed_chain_is_an_error_not_a_panic() {
     one_line_error(code, &err, "empty seed chain");
     assert!(!err.contains("panicked"), "{err}");
 }
+
+#[test]
+fn compare_checks_what_it_compares_and_pairs_shared_episodes() {
+    let models = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
+    let std_eval = models.join("frostbite-small-standard.eval-thesis.json");
+    let rec_eval = models.join("frostbite-small-recurrent.eval-thesis.json");
+    let (s, r) = (std_eval.to_str().unwrap(), rec_eval.to_str().unwrap());
+    // The shipped evals share game, protocol, cap and seeds: paired tests beside the
+    // thesis' unpaired ones, and the distinct scores of each side.
+    let out = Command::new(env!("CARGO_BIN_EXE_deepga"))
+        .args(["compare", s, r])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.contains("unpaired, as the thesis: Welch t-test p ="),
+        "{text}"
+    );
+    assert!(
+        text.contains("paired (the same episode seeds): paired t-test p ="),
+        "{text}"
+    );
+    assert!(text.contains("Wilcoxon signed-rank p ="), "{text}");
+    assert!(text.contains("distinct scores"), "{text}");
+    // --episodes and --protocol mean nothing for two eval files.
+    let (code, err) = deepga(&["compare", s, r, "--episodes", "10"], None);
+    one_line_error(code, &err, "--episodes and --protocol apply to elites");
+    // Another frame cap and other seeds: refused, naming both differences...
+    let dir = tempdir("compare-mismatch");
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&rec_eval).unwrap()).unwrap();
+    v["frame_cap"] = serde_json::json!(18000);
+    v["episode_seeds"][0] = serde_json::json!(12345);
+    let other = dir.join("other.eval.json");
+    std::fs::write(&other, serde_json::to_string(&v).unwrap()).unwrap();
+    let o = other.to_str().unwrap();
+    let (code, err) = deepga(&["compare", s, o], None);
+    one_line_error(code, &err, "frame cap 108000 vs 18000");
+    assert!(err.contains("episode seeds differ"), "{err}");
+    // ...unless asked, and then without the paired tests.
+    let out = Command::new(env!("CARGO_BIN_EXE_deepga"))
+        .args(["compare", s, o, "--allow-mismatch"])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success());
+    assert!(
+        text.contains("compared anyway (--allow-mismatch): frame cap"),
+        "{text}"
+    );
+    assert!(!text.contains("paired (the same episode seeds)"), "{text}");
+}

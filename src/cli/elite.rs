@@ -1,6 +1,6 @@
 //! Commands on one elite (or a game): `games`, `play`, `eval`, `compare`, `viz`,
 //! `export`, `robustness`.
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use deepga::atari::games::{installed_games, rom_dir, CHAPTER7_GAMES};
 use deepga::atari::{AtariEnv, AtariSettings};
 use deepga::environment::Environment;
@@ -130,14 +130,82 @@ pub fn viz(elite: &Path, seed: u64, step: u64, out: Option<PathBuf>) -> Result<(
 }
 
 /// Standard (A) against recurrent (B): means, difference, Welch and Mann-Whitney p.
-pub fn compare(a: &Path, b: &Path, episodes: usize, protocol: Protocol) -> Result<()> {
-    let sa = scores_of(a, episodes, protocol)?;
-    let sb = scores_of(b, episodes, protocol)?;
-    let c = deepga::report::compare(&sa, &sb);
+/// What `compare` checks that two sides share, from an eval report.
+#[derive(Debug, Clone, PartialEq)]
+struct Scored {
+    scores: Vec<f64>,
+    game: String,
+    protocol: String,
+    frame_cap: u64,
+    episode_seeds: Vec<u64>,
+}
+
+/// `compare A B`: the thesis' unpaired tests, and the paired ones when both sides played
+/// the same episode seeds. Two eval files must share game, protocol, frame cap and
+/// episode seeds (`allow_mismatch` compares them anyway, listing the differences); the
+/// protocol and episode count apply only to elites evaluated here.
+pub fn compare(
+    a: &Path,
+    b: &Path,
+    episodes: Option<usize>,
+    protocol: Option<Protocol>,
+    allow_mismatch: bool,
+) -> Result<()> {
+    let (ea, eb) = (is_elite_file(a)?, is_elite_file(b)?);
+    if !ea && !eb && (episodes.is_some() || protocol.is_some()) {
+        bail!(
+            "--episodes and --protocol apply to elites evaluated by compare, not to eval files ({} and {} were scored already): evaluate the elites again with `deepga eval` instead",
+            a.display(),
+            b.display()
+        );
+    }
+    let (episodes, protocol) = (episodes.unwrap_or(30), protocol.unwrap_or(Protocol::Thesis));
+    let sa = scored(a, ea, episodes, protocol)?;
+    let sb = scored(b, eb, episodes, protocol)?;
+    let mut differ = Vec::new();
+    if sa.game != sb.game {
+        differ.push(format!("game {} vs {}", sa.game, sb.game));
+    }
+    if sa.protocol != sb.protocol {
+        differ.push(format!("protocol {} vs {}", sa.protocol, sb.protocol));
+    }
+    if sa.frame_cap != sb.frame_cap {
+        differ.push(format!("frame cap {} vs {}", sa.frame_cap, sb.frame_cap));
+    }
+    let paired = sa.episode_seeds == sb.episode_seeds && !sa.episode_seeds.is_empty();
+    if !paired {
+        differ.push(format!(
+            "episode seeds differ ({} and {} episodes)",
+            sa.episode_seeds.len(),
+            sb.episode_seeds.len()
+        ));
+    }
+    if !differ.is_empty() {
+        if !allow_mismatch {
+            bail!(
+                "{} and {} were not scored alike ({}): score both with the same `deepga eval` settings, or pass --allow-mismatch to compare them anyway",
+                a.display(),
+                b.display(),
+                differ.join("; ")
+            );
+        }
+        println!("compared anyway (--allow-mismatch): {}", differ.join("; "));
+    }
+    let c = deepga::report::compare(&sa.scores, &sb.scores);
     let f = |x: Option<f64>| x.map(|v| format!("{v:.4}")).unwrap_or_else(|| "-".into());
     let g = |x: Option<f64>| x.map(|v| format!("{v:.3e}")).unwrap_or_else(|| "-".into());
-    println!("A {}: mean {} (n = {})", a.display(), f(c.mean_a), c.n_a);
-    println!("B {}: mean {} (n = {})", b.display(), f(c.mean_b), c.n_b);
+    use deepga::report::stats::{distinct, paired_t_test, wilcoxon_signed_rank};
+    for (side, path, s, m, n) in [
+        ("A", a, &sa, c.mean_a, c.n_a),
+        ("B", b, &sb, c.mean_b, c.n_b),
+    ] {
+        println!(
+            "{side} {}: mean {} (n = {n}, {} distinct scores)",
+            path.display(),
+            f(m),
+            distinct(&s.scores)
+        );
+    }
     let pair = c
         .mean_a
         .zip(c.mean_b)
@@ -148,37 +216,76 @@ pub fn compare(a: &Path, b: &Path, episodes: usize, protocol: Protocol) -> Resul
         f(pair)
     );
     println!(
-        "Welch t-test p = {}; Mann-Whitney U p = {}",
+        "unpaired, as the thesis: Welch t-test p = {}; Mann-Whitney U p = {}",
         g(c.welch_p),
         g(c.mann_whitney_p)
+    );
+    if paired {
+        let t = paired_t_test(&sa.scores, &sb.scores).ok();
+        let w = wilcoxon_signed_rank(&sa.scores, &sb.scores).ok();
+        println!(
+            "paired (the same episode seeds): paired t-test p = {}; Wilcoxon signed-rank p = {}{}",
+            g(t.map(|t| t.p_two_sided)),
+            g(w.map(|w| w.p_two_sided)),
+            w.map(|w| format!(
+                " ({} non-zero differences, {})",
+                w.n,
+                if w.exact {
+                    "exact"
+                } else {
+                    "normal approximation"
+                }
+            ))
+            .unwrap_or_default()
+        );
+    }
+    println!(
+        "note: these episodes differ only in their no-op starts, and each elite was selected on its own validation episodes: the p-values are about these two elites, not about the architectures (compare runs across seeds for that; docs/statistics.md)"
     );
     Ok(())
 }
 
-/// Scores from an eval JSON, or by evaluating an elite file (told apart by the elite
-/// file's `format` field, so a malformed eval JSON reports its own error).
-fn scores_of(path: &Path, episodes: usize, protocol: Protocol) -> Result<Vec<f64>> {
+/// Whether `path` is an elite file (its `format` field), as opposed to an eval JSON.
+fn is_elite_file(path: &Path) -> Result<bool> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let is_elite = serde_json::from_str::<serde_json::Value>(&text)
+    Ok(serde_json::from_str::<serde_json::Value>(&text)
         .ok()
         .and_then(|v| {
             v.get("format")
                 .and_then(|f| f.as_str())
                 .map(|f| f == ELITE_FORMAT)
         })
-        .unwrap_or(false);
-    if !is_elite {
-        return Ok(deepga::report::runs::load_eval(path)?.scores);
-    }
-    let (file, params) = load(path)?;
-    let opts = EvalOptions {
-        protocol,
-        episodes,
-        show_progress: true,
-        ..Default::default()
+        .unwrap_or(false))
+}
+
+/// Scores and what they were played under, from an eval JSON or by evaluating an elite
+/// (a malformed eval JSON reports its own error).
+fn scored(path: &Path, elite: bool, episodes: usize, protocol: Protocol) -> Result<Scored> {
+    let report: deepga::eval::score::EvalReport = if elite {
+        let (file, params) = load(path)?;
+        let opts = EvalOptions {
+            protocol,
+            episodes,
+            show_progress: true,
+            ..Default::default()
+        };
+        evaluate(&file, &params, &path.display().to_string(), &opts)?
+    } else {
+        // The checks of the report's reader first (finite scores, the mean), then the
+        // fields compared here.
+        deepga::report::runs::load_eval(path)?;
+        let text = std::fs::read_to_string(path)?;
+        serde_json::from_str(&text)
+            .with_context(|| format!("{}: not an eval report of `deepga eval`", path.display()))?
     };
-    Ok(evaluate(&file, &params, &path.display().to_string(), &opts)?.scores)
+    Ok(Scored {
+        scores: report.scores,
+        game: report.game,
+        protocol: format!("{:?}", report.protocol).to_lowercase(),
+        frame_cap: report.frame_cap,
+        episode_seeds: report.episode_seeds,
+    })
 }
 
 /// Weights as safetensors plus a JSON architecture file.

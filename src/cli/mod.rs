@@ -70,17 +70,25 @@ pub enum Cmd {
         #[arg(long)]
         out: Option<PathBuf>,
     },
-    /// Compare two elites (or two eval JSONs): means, difference, Welch and Mann-Whitney p.
+    /// Compare two elites (or two eval JSONs): means, difference, Welch and Mann-Whitney p,
+    /// and the paired tests when both played the same episode seeds.
     Compare {
         /// Standard elite or its eval JSON.
         a: PathBuf,
         /// Recurrent elite or its eval JSON.
         b: PathBuf,
-        /// Episodes when an elite has to be evaluated.
-        #[arg(long, default_value_t = 30)]
-        episodes: usize,
-        #[arg(long, value_enum, default_value_t = Protocol::Thesis)]
-        protocol: Protocol,
+        /// Episodes when an elite has to be evaluated (default 30; refused with two eval
+        /// files, which were scored already).
+        #[arg(long)]
+        episodes: Option<usize>,
+        /// Protocol when an elite has to be evaluated (default thesis; refused with two
+        /// eval files).
+        #[arg(long, value_enum)]
+        protocol: Option<Protocol>,
+        /// Compare sides scored differently (another game, protocol, frame cap or
+        /// episode seeds), printing the differences, instead of refusing.
+        #[arg(long)]
+        allow_mismatch: bool,
     },
     /// The RC Task's Robustness Test for a deep-GA elite trained on the pixel RC Task.
     Robustness {
@@ -289,7 +297,8 @@ pub fn run() -> Result<ExitCode> {
             b,
             episodes,
             protocol,
-        } => elite::compare(&a, &b, episodes, protocol)?,
+            allow_mismatch,
+        } => elite::compare(&a, &b, episodes, protocol, allow_mismatch)?,
         Cmd::Robustness { elite, worlds } => elite::robustness(&elite, worlds)?,
         Cmd::Table {
             results,

@@ -7,6 +7,9 @@
 //!   approximation, tie correction and continuity correction, as R's
 //!   `wilcox.test(exact = FALSE, correct = TRUE)` and scipy's
 //!   `mannwhitneyu(method = "asymptotic", use_continuity = True)`.
+//! - [`paired_t_test`] and [`wilcoxon_signed_rank`]: the paired tests, for two elites
+//!   scored on the same episode seeds (R's `t.test(paired = TRUE)` and
+//!   `wilcox.test(paired = TRUE)`).
 //! - [`percent_difference`] and [`percent_difference_vs_pair_mean`]: the "difference"
 //!   column.
 //! - [`median`] and [`bootstrap_median_ci`]: the learning-curve summaries of Figure 7.2.
@@ -218,6 +221,151 @@ pub fn mann_whitney_u(a: &[f64], b: &[f64]) -> Result<MannWhitney, StatsError> {
     })
 }
 
+/// The paired t-test (two-sided) of `a` against `b`, pairs `(a_i, b_i)`: a one-sample t
+/// of the differences, `df = n - 1`; as `scipy.stats.ttest_rel(a, b)` and R's
+/// `t.test(a, b, paired = TRUE)`. Needs at least 2 pairs. Differences of zero variance
+/// are decided without dividing by zero: all zero gives `t = 0, p = 1`, a non-zero
+/// constant gives `t = ±inf, p = 0`.
+pub fn paired_t_test(a: &[f64], b: &[f64]) -> Result<TTest, StatsError> {
+    const WHAT: &str = "the paired t-test";
+    let d = differences(WHAT, a, b)?;
+    check(WHAT, 2, &d)?;
+    let n = d.len() as f64;
+    let (m, var) = (mean(&d).unwrap_or(0.0), sample_variance(&d).unwrap_or(0.0));
+    let df = n - 1.0;
+    if var == 0.0 {
+        let t = if m == 0.0 {
+            0.0
+        } else {
+            m.signum() * f64::INFINITY
+        };
+        let p_two_sided = if m == 0.0 { 1.0 } else { 0.0 };
+        return Ok(TTest { t, df, p_two_sided });
+    }
+    let t = m / (var / n).sqrt();
+    let dist = StudentsT::new(0.0, 1.0, df)
+        .map_err(|e| StatsError::BadParameter(format!("Student's t with df = {df}: {e}")))?;
+    Ok(TTest {
+        t,
+        df,
+        p_two_sided: (2.0 * dist.sf(t.abs())).min(1.0),
+    })
+}
+
+/// The result of the Wilcoxon signed-rank test of `a` against `b`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SignedRank {
+    /// `V`: the sum of the ranks of the positive differences `a_i - b_i` (R's `V`).
+    pub v: f64,
+    /// Pairs with a non-zero difference (zeros are dropped, as R and scipy's default).
+    pub n: usize,
+    /// Whether `p` is exact (no ties among |d|, no zeros, n < 50) or the normal
+    /// approximation.
+    pub exact: bool,
+    /// Two-sided p-value (1 when every difference is zero).
+    pub p_two_sided: f64,
+}
+
+/// The Wilcoxon signed-rank test (two-sided) of pairs `(a_i, b_i)`, R's
+/// `wilcox.test(a, b, paired = TRUE)`: zero differences dropped; the exact null
+/// distribution of `V` when there are fewer than 50 pairs and no ties or zeros (scipy's
+/// `wilcoxon(method = "exact")`), otherwise the normal approximation with the tie and
+/// continuity corrections (scipy's `wilcoxon(method = "approx", correction = True)`).
+/// Chosen as R does: scipy's `auto` also applies the exact distribution to tied data,
+/// where it is not exact.
+pub fn wilcoxon_signed_rank(a: &[f64], b: &[f64]) -> Result<SignedRank, StatsError> {
+    const WHAT: &str = "the Wilcoxon signed-rank test";
+    let d = differences(WHAT, a, b)?;
+    check(WHAT, 1, &d)?;
+    let had_zeros = d.contains(&0.0);
+    let d: Vec<f64> = d.into_iter().filter(|&x| x != 0.0).collect();
+    let n = d.len();
+    if n == 0 {
+        return Ok(SignedRank {
+            v: 0.0,
+            n,
+            exact: false,
+            p_two_sided: 1.0,
+        });
+    }
+    let abs: Vec<f64> = d.iter().map(|x| x.abs()).collect();
+    let (ranks, tie_term) = average_ranks(&abs);
+    let v: f64 = ranks
+        .iter()
+        .zip(&d)
+        .filter(|(_, x)| **x > 0.0)
+        .map(|(r, _)| r)
+        .sum();
+    let nf = n as f64;
+    let mu = nf * (nf + 1.0) / 4.0;
+    if n < 50 && tie_term == 0.0 && !had_zeros {
+        // counts[s]: the subsets of the ranks 1..=n with sum s, all 2^n equally likely.
+        let max = n * (n + 1) / 2;
+        let mut counts = vec![0.0f64; max + 1];
+        counts[0] = 1.0;
+        for k in 1..=n {
+            for s in (k..=max).rev() {
+                counts[s] += counts[s - k];
+            }
+        }
+        let total = 2f64.powi(n as i32);
+        // V is an integer here; the tail on V's side of the mean, doubled.
+        let vi = v.round() as usize;
+        let tail: f64 = if v <= mu {
+            counts[..=vi].iter().sum()
+        } else {
+            counts[vi..].iter().sum()
+        };
+        return Ok(SignedRank {
+            v,
+            n,
+            exact: true,
+            p_two_sided: (2.0 * tail / total).min(1.0),
+        });
+    }
+    let var = nf * (nf + 1.0) * (2.0 * nf + 1.0) / 24.0 - tie_term / 48.0;
+    if var <= 0.0 {
+        return Ok(SignedRank {
+            v,
+            n,
+            exact: false,
+            p_two_sided: 1.0,
+        });
+    }
+    let z = v - mu;
+    let correction = 0.5 * z.signum() * f64::from(u8::from(z != 0.0));
+    let z = (z - correction) / var.sqrt();
+    let normal = Normal::new(0.0, 1.0)
+        .map_err(|e| StatsError::BadParameter(format!("standard normal: {e}")))?;
+    Ok(SignedRank {
+        v,
+        n,
+        exact: false,
+        p_two_sided: (2.0 * normal.sf(z.abs())).min(1.0),
+    })
+}
+
+/// `a_i - b_i`, refusing samples of different lengths.
+fn differences(what: &'static str, a: &[f64], b: &[f64]) -> Result<Vec<f64>, StatsError> {
+    if a.len() != b.len() {
+        return Err(StatsError::BadParameter(format!(
+            "{what} needs pairs: {} values against {}",
+            a.len(),
+            b.len()
+        )));
+    }
+    Ok(a.iter().zip(b).map(|(x, y)| x - y).collect())
+}
+
+/// The number of distinct values of `xs` (bitwise): under the thesis protocol a
+/// deterministic elite plays at most 30 distinct episodes, whatever the episode count.
+pub fn distinct(xs: &[f64]) -> usize {
+    let mut v: Vec<u64> = xs.iter().map(|x| x.to_bits()).collect();
+    v.sort_unstable();
+    v.dedup();
+    v.len()
+}
+
 /// The difference of `recurrent_mean` from `standard_mean` in percent of the standard:
 /// `(rec - std) / |std| * 100`.
 ///
@@ -330,6 +478,46 @@ pub fn bootstrap_median_ci(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The reference values are scipy 1.17.1's: `ttest_rel(a, b).pvalue`,
+    /// `wilcoxon(a, b, method="approx", correction=True).pvalue` for the data with
+    /// ties or zeros, `wilcoxon(e, f, method="exact").pvalue` for the untied data.
+    #[test]
+    fn the_paired_tests_agree_with_scipy() {
+        let a = [
+            1200., 800., 1500., 900., 1100., 1300., 700., 1000., 1250., 950.,
+        ];
+        let b = [
+            1000., 850., 1200., 700., 1100., 900., 650., 1050., 1000., 800.,
+        ];
+        let t = paired_t_test(&a, &b).unwrap();
+        assert!((t.t - 2.985832270287424).abs() < 1e-12, "{t:?}");
+        assert!(
+            (t.p_two_sided - 0.015304051052633183).abs() < 1e-10,
+            "{t:?}"
+        );
+        let w = wilcoxon_signed_rank(&a, &b).unwrap();
+        assert_eq!((w.n, w.exact), (9, false));
+        assert!((w.p_two_sided - 0.0322038783724284).abs() < 1e-10, "{w:?}");
+        let c = [10., 20., 30., 40., 50., 60., 70., 80.];
+        let d = [5., 25., 20., 45., 40., 50., 65., 70.];
+        let t = paired_t_test(&c, &d).unwrap();
+        assert!((t.p_two_sided - 0.06758329382337001).abs() < 1e-10, "{t:?}");
+        let w = wilcoxon_signed_rank(&c, &d).unwrap();
+        assert!((w.p_two_sided - 0.07267036753477313).abs() < 1e-10, "{w:?}");
+        let e = [1., 2., 3., 4., 5., 6., 7.];
+        let f = [1.5, 1.8, 3.9, 3.2, 6.5, 5.4, 7.7];
+        let w = wilcoxon_signed_rank(&e, &f).unwrap();
+        assert!(w.exact);
+        assert!((w.p_two_sided - 0.46875).abs() < 1e-12, "{w:?}");
+        let t = paired_t_test(&e, &f).unwrap();
+        assert!((t.p_two_sided - 0.4046552903308336).abs() < 1e-10, "{t:?}");
+        // Identical samples: nothing to test.
+        assert_eq!(paired_t_test(&a, &a).unwrap().p_two_sided, 1.0);
+        assert_eq!(wilcoxon_signed_rank(&a, &a).unwrap().p_two_sided, 1.0);
+        assert!(paired_t_test(&a, &c).is_err());
+        assert_eq!(distinct(&[1.0, 2.0, 1.0, 3.0, 3.0]), 3);
+    }
 
     // Reference values computed once with scipy 1.17.1 (Python 3.11):
     //   scipy.stats.ttest_ind(a, b, equal_var=False)
