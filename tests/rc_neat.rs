@@ -4,12 +4,12 @@
 
 use std::path::Path;
 
-use deepga::rc::hyperneat::{
-    coordinate, cppn_input, normalise_node, raw_weight, CppnSettings, DeltaSign, Substrate,
-    WeakLinks,
-};
 use deepga::rc::neat::genome::{
     Activation, DistanceCoefficients, Genome, Innovations, LinkGene, NodeGene, NodeKind,
+};
+use deepga::rc::neat::hyperneat::{
+    coordinate, cppn_input, normalise_node, raw_weight, CppnSettings, DeltaSign, Substrate,
+    WeakLinks,
 };
 use std::collections::BTreeSet;
 

@@ -196,7 +196,7 @@ pub fn robustness(elite: &Path, worlds: usize) -> Result<()> {
     let t = std::time::Instant::now();
     let label = elite.display().to_string();
     let r = deepga::eval::score::elite_robustness(&file, &params, worlds, &label)?;
-    super::rc::print_robustness(&r, t.elapsed().as_secs_f64());
+    super::rc_common::print_robustness(&r, t.elapsed().as_secs_f64());
     Ok(())
 }
 

@@ -8,9 +8,9 @@
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
+use super::rc_common::{bar, print_robustness};
 use anyhow::{bail, Result};
 use deepga::output::{create_new_dir as create_out_dir, write_atomic};
-use indicatif::{ProgressBar, ProgressStyle};
 
 use deepga::rc::agents::{play_world, ModularAgent, WorldResult};
 use deepga::rc::config::{AgentFile, ExperimentConfig};
@@ -298,16 +298,6 @@ fn load_config(path: &Path, o: Overrides) -> Result<ExperimentConfig> {
     Ok(cfg)
 }
 
-pub(crate) fn bar(len: u64, what: &str) -> ProgressBar {
-    let pb = ProgressBar::new(len);
-    let style = ProgressStyle::with_template(&format!(
-        "{what} {{bar:30}} {{pos}}/{{len}} [{{elapsed_precise}}] {{msg}}"
-    ))
-    .unwrap_or_else(|_| ProgressStyle::default_bar());
-    pb.set_style(style);
-    pb
-}
-
 fn write_evolve_files(dir: &Path, cfg: &ExperimentConfig, r: &EvolveResult) -> Result<()> {
     let mut resolved = cfg.clone();
     resolved.seed = r.seed;
@@ -342,22 +332,6 @@ fn write_evolve_files(dir: &Path, cfg: &ExperimentConfig, r: &EvolveResult) -> R
         serde_json::to_string_pretty(&summary)?.as_bytes(),
     )?;
     Ok(())
-}
-
-/// Prints a Robustness-Test report on one line.
-pub fn print_robustness(r: &RobustnessReport, seconds: f64) {
-    println!(
-        "robustness: {}/{} completed ({:.2} %), mean age {:.2}, deaths trap {} water {} age {} stuck {} ({:.2} s)",
-        r.completed,
-        r.worlds,
-        r.completion * 100.0,
-        r.mean_age,
-        r.deaths.trap,
-        r.deaths.water,
-        r.deaths.age,
-        r.deaths.stuck,
-        seconds
-    );
 }
 
 fn cmd_evolve(

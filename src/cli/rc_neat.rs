@@ -6,8 +6,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use deepga::output::{create_new_dir as create_out_dir, write_atomic};
-use deepga::rc::hyperneat::{Substrate, WEIGHT_SCALE};
 use deepga::rc::neat::genome::Genome;
+use deepga::rc::neat::hyperneat::{Substrate, WEIGHT_SCALE};
 use deepga::rc::neat::run::{
     landscape_agent, robustness_roam_seed, sheet_of, Method, NeatConfig, RunState, ValueSheet,
 };
@@ -19,7 +19,7 @@ use deepga::rc::robustness::{
 use deepga::report::stats::welch_t_test;
 use serde::{Deserialize, Serialize};
 
-use super::rc::{bar, print_robustness};
+use super::rc_common::{bar, print_robustness};
 
 /// Format tag of a chapter-4 champion file.
 pub const NEAT_FILE_FORMAT: &str = "deepga-rc-neat";

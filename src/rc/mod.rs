@@ -20,7 +20,6 @@ pub mod config;
 pub mod dn;
 pub mod experiment;
 pub mod ga;
-pub mod hyperneat;
 pub mod movement;
 pub mod neat;
 pub mod pixel;

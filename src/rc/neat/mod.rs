@@ -14,6 +14,7 @@
 //! finds no higher neighbour ([`Movement`]).
 
 pub mod genome;
+pub mod hyperneat;
 pub mod population;
 pub mod run;
 
