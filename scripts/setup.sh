@@ -6,6 +6,8 @@
 #   - a Python venv with scikit-build-core (to fetch the ale-py sdist quickly)
 #   - PyPI torch==2.13.0 (--no-deps) for libtorch, used by tch 0.26
 #   - the ale-py==0.12.1 sdist: ALE C++ sources and ROMs
+#   - PyPI tensorboard in the venv (the tests read deepga's event files with it)
+#   - Debian chromium (the HTML report's test renders it headless)
 # Heavy downloads live in a cache shared by all clones ($DEEPGA_CACHE, default
 # ~/.cache/deepga); the repository gets symlinks in .deps/ and verified ROMs in ale_roms/.
 set -euo pipefail
@@ -32,6 +34,8 @@ pkg-config --exists fontconfig freetype2 2>/dev/null || need_apt+=(libfontconfig
 command -v redis-server >/dev/null 2>&1 || need_apt+=(redis-server)
 # openssl makes the throwaway certificates of the TLS test.
 command -v openssl >/dev/null 2>&1 || need_apt+=(openssl)
+# The HTML report's test (and docs' screenshot) renders the page in headless Chromium.
+command -v chromium >/dev/null 2>&1 || need_apt+=(chromium)
 if [ ${#need_apt[@]} -gt 0 ]; then
   log "installing Debian packages: ${need_apt[*]}"
   command -v apt-get >/dev/null 2>&1 || die "apt-get not found: install ${need_apt[*]} by hand"
@@ -50,6 +54,12 @@ if [ ! -x "$venv/bin/python" ]; then
   "$py" -m venv "$venv" || die "python3 -m venv failed: install python3-venv"
 fi
 vpip() { "$venv/bin/python" -m pip --disable-pip-version-check -q "$@"; }
+ln -sfn "$venv" "$here/.deps/venv"
+# TensorBoard reads the run folders' tb/ event files (tests/tensorboard.rs uses it).
+"$venv/bin/python" -c "import tensorboard" 2>/dev/null || {
+  log "installing tensorboard into $venv"
+  vpip install "tensorboard>=2.20,<3" || die "pip install tensorboard failed: check access to PyPI"
+}
 
 # 3. libtorch from the torch wheel
 torch_dir="$cache/torch-$torch_ver"

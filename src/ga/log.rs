@@ -16,6 +16,9 @@ pub const ELITE_FILE: &str = "elite.json";
 pub const ELITES_DIR: &str = "elites";
 /// The final elite's evaluation.
 pub const EVAL_FILE: &str = "eval.json";
+/// The error a run stopped on, one line per failed session (`deepga status` shows the
+/// last one when it is newer than the checkpoint).
+pub const ERROR_FILE: &str = "error.txt";
 /// The log column of cumulative frames.
 pub const COL_FRAMES: &str = "frames";
 /// The log column of the elite's validation mean.

@@ -7,8 +7,8 @@
 //! rows of generations the checkpoint does not cover. A folder killed before its first
 //! checkpoint (its `config.toml` written, no `checkpoint.json`) resumes at generation 0.
 use super::log::{
-    elite_file_name, CHECKPOINT_FILE, CONFIG_FILE, ELITES_DIR, ELITE_FILE, EVAL_FILE, LOG_CSV,
-    LOG_JSONL,
+    elite_file_name, CHECKPOINT_FILE, CONFIG_FILE, ELITES_DIR, ELITE_FILE, ERROR_FILE, EVAL_FILE,
+    LOG_CSV, LOG_JSONL,
 };
 use super::{stop_requested, Ga, GaError, GaState, GenerationLog, LOG_COLUMNS};
 use crate::cluster::master::RedisEvaluator;
@@ -19,6 +19,7 @@ use crate::eval::{EvalError, Evaluator, LocalEvaluator};
 use crate::genome::elite::{EliteError, EliteFile, ELITE_FORMAT, ELITE_VERSION};
 use crate::genome::param_hash;
 use crate::nn::IoShape;
+use crate::output::tensorboard::{truncate_events, EventWriter, SummaryValue, TB_DIR};
 use crate::output::{
     append_line, create_new_dir, read_text, remove_stale_temps, timestamp, write_atomic, FileError,
 };
@@ -128,7 +129,8 @@ pub fn train(
     create_new_dir(&dir)?;
     write_atomic(&dir.join(CONFIG_FILE), cfg.to_toml().as_bytes())?;
     start_logs(&dir)?;
-    run_loop(GaState::new(cfg), &dir, eval.as_mut(), opts)?;
+    run_loop(GaState::new(cfg), &dir, eval.as_mut(), opts)
+        .inspect_err(|e| record_error(&dir, e))?;
     Ok(dir)
 }
 
@@ -182,8 +184,72 @@ pub fn resume(dir: &Path, opts: &RunOptions) -> Result<(), RunError> {
     } else {
         truncate_logs(dir, state.generation)?;
     }
-    let mut eval = evaluator(&state.config, dir, opts)?;
-    run_loop(state, dir, eval.as_mut(), opts)
+    // The event files keep what the checkpoint covers (step = frames), and the final
+    // evaluation's event only if its eval.json was written: no step twice, none missing.
+    let (frames, evaluated) = (state.frames as i64, dir.join(EVAL_FILE).is_file());
+    truncate_events(&dir.join(TB_DIR), |e| {
+        state.generation > 0 && e.step <= frames && (evaluated || !is_final_event(e))
+    })?;
+    let mut eval = evaluator(&state.config, dir, opts).inspect_err(|e| record_error(dir, e))?;
+    run_loop(state, dir, eval.as_mut(), opts).inspect_err(|e| record_error(dir, e))
+}
+
+/// Appends the error a run stops on to its `error.txt` (for `deepga status`); a failure
+/// to write it is ignored, since the error itself is what the caller reports.
+fn record_error(dir: &Path, e: &RunError) {
+    let path = dir.join(ERROR_FILE);
+    let line = format!("{} {e}", timestamp());
+    if !path.exists() {
+        let _ = write_atomic(&path, b"");
+    }
+    let _ = append_line(&path, &line.replace('\n', " "));
+}
+
+/// The TensorBoard tag of the final evaluation's mean.
+pub const TB_FINAL: &str = "final/eval_mean";
+
+fn is_final_event(e: &crate::output::tensorboard::Event) -> bool {
+    e.summary
+        .as_ref()
+        .is_some_and(|s| s.value.iter().any(|v| v.tag == TB_FINAL))
+}
+
+/// Appends one event to the session's event file, creating the file on first use.
+fn tb_write(
+    tb: &mut Option<EventWriter>,
+    dir: &Path,
+    step: u64,
+    values: Vec<SummaryValue>,
+) -> Result<(), RunError> {
+    if tb.is_none() {
+        *tb = Some(EventWriter::create(&dir.join(TB_DIR))?);
+    }
+    if let Some(w) = tb.as_mut() {
+        w.write(step as i64, values)?;
+    }
+    Ok(())
+}
+
+/// A generation's TensorBoard values (the log row, the phase times in seconds, the
+/// population's training returns as a histogram).
+fn tb_values(log: &GenerationLog, phases: &[(&str, f64)], returns: &[f64]) -> Vec<SummaryValue> {
+    let mut v = vec![
+        SummaryValue::scalar("elite/validation_mean", log.elite_validation_mean),
+        SummaryValue::scalar("train/best", log.train_best),
+        SummaryValue::scalar("train/mean", log.train_mean),
+        SummaryValue::scalar("train/median", log.train_median),
+        SummaryValue::scalar("speed/frames_per_second", log.frames_per_second),
+        SummaryValue::scalar("time/generation_seconds", log.wall_seconds),
+        SummaryValue::scalar("generation", log.generation as f64),
+    ];
+    for (phase, secs) in phases {
+        v.push(SummaryValue::scalar(
+            &format!("time/{phase}_seconds"),
+            *secs,
+        ));
+    }
+    v.push(SummaryValue::histogram("train/returns", returns));
+    v
 }
 
 /// Keeps the header and the rows of generations `< keep`.
@@ -295,9 +361,12 @@ pub fn run_loop(
     budget.set_position(done.min(total));
     budget.reset_eta();
     let mut ran = 0u64;
+    let mut tb: Option<EventWriter> = None;
     while !ga.finished() && !stop_requested() && opts.stop_after.is_none_or(|n| ran < n) {
         let start = std::time::Instant::now();
         let frames_before = ga.state().frames;
+        let mut phases: Vec<(&str, f64)> = Vec::new();
+        let mut returns: Vec<f64> = Vec::new();
         let log = loop {
             let batch = ga.ask();
             let bar = multi.add(ProgressBar::new(batch.jobs.len() as u64));
@@ -312,7 +381,16 @@ pub fn run_loop(
                     budget.inc(episodes.iter().map(|e| e.frames).sum());
                 }
             };
+            let phase_start = std::time::Instant::now();
             let results = eval.evaluate(&batch, &on_job)?;
+            phases.push((batch.phase.label(), phase_start.elapsed().as_secs_f64()));
+            if batch.phase == crate::eval::Phase::Train {
+                // Each individual's training return (its episodes' mean), for the histogram.
+                returns = results
+                    .iter()
+                    .map(|eps| eps.iter().map(|e| e.ret).sum::<f64>() / eps.len().max(1) as f64)
+                    .collect();
+            }
             bar.finish_and_clear();
             if let Some(log) = ga.tell(results)? {
                 break log;
@@ -338,6 +416,8 @@ pub fn run_loop(
                 write_atomic(&dir.join(ELITE_FILE), text.as_bytes())?;
             }
         }
+        // Before the checkpoint, like the logs: a resume drops what it does not cover.
+        tb_write(&mut tb, dir, log.frames, tb_values(&log, &phases, &returns))?;
         write_atomic(
             &dir.join(CHECKPOINT_FILE),
             json("the checkpoint", state, false)?.as_bytes(),
@@ -365,13 +445,21 @@ pub fn run_loop(
         return Ok(());
     }
     if ga.finished() && cfg.ga.final_eval_episodes > 0 && !dir.join(EVAL_FILE).exists() {
-        final_evaluation(dir, &cfg, opts)?;
+        final_evaluation(dir, &cfg, opts, &mut tb, ga.state().frames)?;
     }
     Ok(())
 }
 
 /// Scores the run's last elite over the configured episodes into `eval.json`.
-fn final_evaluation(dir: &Path, cfg: &Config, opts: &RunOptions) -> Result<(), RunError> {
+/// Its mean goes to the event file first: a resume re-evaluates (and drops that event)
+/// when `eval.json` is missing.
+fn final_evaluation(
+    dir: &Path,
+    cfg: &Config,
+    opts: &RunOptions,
+    tb: &mut Option<EventWriter>,
+    frames: u64,
+) -> Result<(), RunError> {
     let path = dir.join(ELITE_FILE);
     let (file, params) = EliteFile::load(&path)?;
     let eval_opts = EvalOptions {
@@ -383,6 +471,12 @@ fn final_evaluation(dir: &Path, cfg: &Config, opts: &RunOptions) -> Result<(), R
         show_progress: !opts.quiet,
     };
     let report = evaluate(&file, &params, &path.display().to_string(), &eval_opts)?;
+    tb_write(
+        tb,
+        dir,
+        frames,
+        vec![SummaryValue::scalar(TB_FINAL, report.mean)],
+    )?;
     write_atomic(
         &dir.join(EVAL_FILE),
         json("the evaluation", &report, true)?.as_bytes(),

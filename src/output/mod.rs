@@ -5,6 +5,7 @@
 use std::io::Write;
 
 pub mod images;
+pub mod tensorboard;
 use std::path::{Path, PathBuf};
 
 /// Errors writing output files.
