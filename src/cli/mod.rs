@@ -1,5 +1,6 @@
 //! The commands, one file per family: [`train`] (train, resume), [`elite`] (play, eval,
-//! compare, viz, export, robustness, games), [`report`] (table, plot), `study` (in
+//! compare, viz, export, robustness, games), [`report`] (table, plot, status, report),
+//! `study` (in
 //! [`train`]), [`rc`] (the RC Task's modular agents) and [`bench`].
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -10,6 +11,7 @@ use std::process::ExitCode;
 pub mod bench;
 pub mod elite;
 pub mod rc;
+pub mod rc_common;
 pub mod rc_neat;
 pub mod report;
 pub mod train;
@@ -105,6 +107,30 @@ pub enum Cmd {
         /// Seed of the bootstrap.
         #[arg(long, default_value_t = 1)]
         seed: u64,
+    },
+    /// Where every run of a results tree (or one run folder) stands: finished, running,
+    /// stalled or failed, with frames, elite, frames/s, ETA and the totals. Reads files only.
+    Status {
+        /// A results tree or a run folder.
+        #[arg(default_value = "results")]
+        results: PathBuf,
+        /// Refresh in place until Ctrl-C.
+        #[arg(long)]
+        watch: bool,
+        /// Seconds between refreshes with --watch.
+        #[arg(long, default_value_t = 5.0)]
+        interval: f64,
+    },
+    /// One self-contained HTML page of a results tree (RESULTS/report/index.html): Table
+    /// 7.2, Figure 7.2 per game, the status of every run and the elites' GIFs.
+    Report {
+        results: PathBuf,
+        /// Output folder (default: RESULTS/report).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Add the thesis' published numbers to the table.
+        #[arg(long)]
+        published: bool,
     },
     /// Train with the deep GA. Without CONFIG, the embedded default (a short Frostbite run).
     Train {
@@ -282,6 +308,16 @@ pub fn run() -> Result<ExitCode> {
             published,
         } => report::table(&results, out, published)?,
         Cmd::Plot { results, out, seed } => report::plot(&results, out, seed)?,
+        Cmd::Status {
+            results,
+            watch,
+            interval,
+        } => report::status(&results, watch, interval)?,
+        Cmd::Report {
+            results,
+            out,
+            published,
+        } => report::html(&results, out, published)?,
         Cmd::Train {
             config,
             overrides,

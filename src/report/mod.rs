@@ -10,9 +10,11 @@
 //! [`table()`] or [`plot()`] whose output already exists fails before writing anything,
 //! with [`ReportError::OutputExists`] naming the file and the fix.
 
+pub mod html;
 pub mod plot;
 pub mod runs;
 pub mod stats;
+pub mod status;
 pub mod table;
 
 use crate::output::FileError;
