@@ -32,8 +32,8 @@
 //! never mixes configs in one folder. `ga.threads` and `ga.lockstep` may differ, since
 //! they never change a result.
 //!
-//! The report goes to `<results>/report/`: `table.csv`, `table.md` and one PNG per game
-//! and network size, replaced at each invocation (the study owns those files; nothing
+//! The report goes to `<results>/report/`: `table.csv`, `table.md`, one PNG per game
+//! and network size and the HTML page `index.html` ([`report::html`]), replaced at each invocation (the study owns those files; nothing
 //! else in the folder is touched).
 use crate::config::{Config, ConfigError, DEFAULT_CONFIG};
 use crate::ga::log::{CONFIG_FILE, EVAL_FILE};
@@ -357,6 +357,7 @@ pub fn run_study(
     clear_report(&out)?;
     let table = report::table(&plan.results, &out, plan.published)?;
     let charts = report::plot(&plan.results, &out, 1)?;
+    report::html::write_report(&plan.results, &out, plan.published)?;
     Ok(StudyReport {
         runs: done,
         stopped: false,
@@ -375,6 +376,7 @@ fn clear_report(out: &Path) -> Result<(), StudyError> {
         let name = e.file_name().to_string_lossy().to_string();
         let ours = name == report::TABLE_CSV
             || name == report::TABLE_MD
+            || name == report::html::REPORT_HTML
             || p.extension().is_some_and(|x| x == "png");
         if ours && p.is_file() {
             std::fs::remove_file(&p).map_err(|source| StudyError::Clear { path: p, source })?;

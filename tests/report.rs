@@ -386,3 +386,144 @@ fn pixel_rc_task_runs_are_rows_of_their_own() {
     assert_eq!(r.game, "rc_task-rgb");
     assert_eq!(deepga::report::runs::display_game(&r.game), "RC Task (rgb)");
 }
+
+/// Runs the binary; returns (success, stdout, stderr).
+fn deepga(args: &[&str]) -> (bool, String, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_deepga"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// Debian's `chromium`, headless (installed by `scripts/setup.sh`).
+fn chromium(args: &[&str]) -> Vec<u8> {
+    let out = std::process::Command::new("chromium")
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--no-first-run",
+        ])
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("chromium: {e}: run `bash scripts/setup.sh` (it installs it)"));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out.stdout
+}
+
+/// The text of every `<td>` of the `<table id="{id}">` in `dom`, per row.
+fn dom_table(dom: &str, id: &str) -> Vec<Vec<String>> {
+    let start = dom
+        .find(&format!("<table id=\"{id}\">"))
+        .unwrap_or_else(|| panic!("no table {id}"));
+    let body = &dom[start..start + dom[start..].find("</table>").unwrap()];
+    let unescape = |s: &str| {
+        s.replace("&lt;", "<")
+            .replace("&gt;", ">")
+            .replace("&quot;", "\"")
+            .replace("&amp;", "&")
+    };
+    body.split("<tr")
+        .skip(1)
+        .filter(|r| r.contains("<td"))
+        .map(|r| {
+            r.split("<td")
+                .skip(1)
+                .map(|c| {
+                    let c = &c[c.find('>').unwrap() + 1..];
+                    unescape(&c[..c.find("</td>").unwrap()])
+                })
+                .collect()
+        })
+        .collect()
+}
+
+#[test]
+fn html_report_renders_in_chromium_with_the_tables_numbers() {
+    let root = temp_root("html");
+    let results = root.join("results");
+    synthetic_tree(&results);
+    // An elite's GIF in one run folder.
+    let (w, h) = (32u32, 24u32);
+    let frames: Vec<RgbFrame> = (0..3u8)
+        .map(|i| RgbFrame {
+            width: w,
+            height: h,
+            rgb: vec![60 + i * 60; (w * h * 3) as usize],
+        })
+        .collect();
+    images::write_gif(&results.join("frostbite/std/s1/elite.gif"), &frames, 5).unwrap();
+    let r = results.display().to_string();
+    let t = root.join("table").display().to_string();
+    let (ok, _, err) = deepga(&["table", &r, "--out", &t, "--published"]);
+    assert!(ok, "{err}");
+    let md = fs::read_to_string(root.join("table/table.md")).unwrap();
+    let want: Vec<Vec<String>> = md
+        .lines()
+        .skip(2)
+        .map(|l| {
+            l.trim_matches('|')
+                .split(" | ")
+                .map(|c| c.trim().to_string())
+                .collect()
+        })
+        .collect();
+    assert!(want.len() >= 2, "{md}");
+    let (ok, out, err) = deepga(&["report", &r, "--published"]);
+    assert!(ok, "{err}");
+    let page = results.join("report/index.html");
+    assert!(out.contains("index.html"), "{out}");
+    // Self-contained: nothing is fetched from anywhere.
+    let html = fs::read_to_string(&page).unwrap();
+    for bad in ["http://", "https://", "<script", "<link"] {
+        assert!(!html.contains(bad), "the page has {bad}");
+    }
+    assert!(
+        html.contains("data:image/gif;base64,"),
+        "the GIF is embedded"
+    );
+    // Never overwritten: a second report is refused on one line, the page kept.
+    let (ok, _, err) = deepga(&["report", &r]);
+    assert!(!ok && err.contains("already exists"), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert_eq!(fs::read_to_string(&page).unwrap(), html);
+
+    let url = format!("file://{}", page.display());
+    let dom = String::from_utf8(chromium(&["--dump-dom", &url])).unwrap();
+    assert_eq!(
+        dom_table(&dom, "table72"),
+        want,
+        "the table's cells are deepga table's"
+    );
+    let runs = dom_table(&dom, "runs-table");
+    assert_eq!(runs.len(), report::discover_runs(&results).unwrap().len());
+    assert!(runs.iter().any(|r| r[9] == "finished"), "{runs:?}");
+    // Two charts (Frostbite, Breakout) drawn as images the browser decoded.
+    assert!(dom.matches("class=\"chart\"").count() >= 2, "{dom}");
+
+    let shot = root.join("shot.png");
+    chromium(&[
+        "--window-size=1200,1600",
+        &format!("--screenshot={}", shot.display()),
+        &url,
+    ]);
+    let img = image::open(&shot).unwrap().to_rgb8();
+    assert_eq!(img.dimensions(), (1200, 1600));
+    let non_white = img.pixels().filter(|p| p.0 != [255, 255, 255]).count();
+    let colours: std::collections::HashSet<[u8; 3]> = img.pixels().map(|p| p.0).collect();
+    assert!(
+        non_white > 1200 * 1600 / 50 && colours.len() > 50,
+        "the screenshot is blank: {non_white} non-white pixels, {} colours",
+        colours.len()
+    );
+    let _ = fs::remove_dir_all(&root);
+}

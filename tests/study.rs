@@ -5,7 +5,14 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn deepga(args: &[&str]) -> (bool, String) {
+    deepga_in(&std::env::temp_dir(), args)
+}
+
+/// Runs the binary in `cwd` (a temporary folder: a plan's relative `results` lands
+/// there, never in the source tree).
+fn deepga_in(cwd: &Path, args: &[&str]) -> (bool, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_deepga"))
+        .current_dir(cwd)
         .args(args)
         .output()
         .unwrap();
@@ -131,6 +138,12 @@ fn a_small_study_runs_skips_finished_runs_and_resumes_interrupted_ones() {
         std::fs::read_to_string(results.join("report/table.csv")).unwrap(),
         csv
     );
+    // The study ends with the HTML page too, replaced at each invocation.
+    let page = std::fs::read_to_string(results.join("report/index.html")).unwrap();
+    assert!(
+        page.contains("Table 7.2") && page.contains("Breakout"),
+        "{page}"
+    );
 
     // An unfinished folder made by another config than the plan's is refused, naming it.
     let other = results.join("frostbite/standard/frostbite-standard-seed-1");
@@ -161,7 +174,7 @@ fn bad_plans_are_refused_with_the_problem_named() {
         ("results = \"r\"\ngames = [\"pong\"]\nseeds = [1]\nextra = 1\n[[variant]]\nname = \"a\"\n", "extra"),
     ] {
         std::fs::write(&path, plan).unwrap();
-        let (ok, text) = deepga(&["study", "--quiet", &p]);
+        let (ok, text) = deepga_in(&dir, &["study", "--quiet", &p]);
         assert!(!ok, "{plan}");
         assert!(text.contains(want), "{plan}: {text}");
         assert_eq!(text.trim().lines().count(), 1, "one line: {text}");

@@ -263,16 +263,21 @@ pub fn draw_chart_sized(
             msg: format!("chart size {w} x {h} is too small: use at least 200 x 150"),
         });
     }
+    write_new(path, &chart_png(chart, path, opts)?)
+}
+
+/// `chart` as PNG bytes of `opts.width` x `opts.height` (`path` names it in errors).
+pub fn chart_png(chart: &Chart, path: &Path, opts: &CurveOptions) -> Result<Vec<u8>, ReportError> {
+    let (w, h) = (opts.width, opts.height);
     let mut buf = vec![255u8; w as usize * h as usize * 3];
     render(chart, &mut buf, w, h).map_err(|msg| ReportError::Draw {
         path: path.to_path_buf(),
         msg,
     })?;
-    let png = encode_png_rgb(&buf, w, h).map_err(|msg| ReportError::Image {
+    encode_png_rgb(&buf, w, h).map_err(|msg| ReportError::Image {
         path: path.to_path_buf(),
         msg,
-    })?;
-    write_new(path, &png)
+    })
 }
 
 fn render(chart: &Chart, buf: &mut [u8], w: u32, h: u32) -> Result<(), String> {

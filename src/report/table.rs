@@ -380,6 +380,17 @@ fn display_header(variants: &[String], with_published: bool) -> Vec<String> {
     h
 }
 
+/// The table's header and rows as people read them: the cells of [`render_text`] and
+/// [`render_markdown`] (the HTML report shows the same).
+pub fn display_table(rows: &[TableRow], with_published: bool) -> (Vec<String>, Vec<Vec<String>>) {
+    let variants = table_variants(rows);
+    let body = rows
+        .iter()
+        .map(|r| display_cells(r, &variants, with_published))
+        .collect();
+    (display_header(&variants, with_published), body)
+}
+
 /// The table as aligned plain text (first column left-aligned, others right-aligned).
 /// `runs` shows `evaluated/total` when some runs have no `eval.json`.
 pub fn render_text(rows: &[TableRow], with_published: bool) -> String {
