@@ -143,7 +143,8 @@ fn status_shows_finished_running_stalled_and_failed_runs() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    std::thread::sleep(Duration::from_millis(1500));
+    // (The binary takes a while to start on a loaded machine: libtorch loads first.)
+    std::thread::sleep(Duration::from_millis(5000));
     watch.kill().unwrap();
     let out = watch.wait_with_output().unwrap();
     child.kill().unwrap();

@@ -234,3 +234,95 @@ fn a_run_killed_and_resumed_has_every_step_once() {
     assert_matches_log(&dir, &read);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+fn deepga_ok(args: &[&str]) {
+    let out = Command::new(env!("CARGO_BIN_EXE_deepga"))
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{:?}: {}",
+        args,
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// `history.csv`'s `(generation, best)` rows.
+fn history_best(dir: &Path) -> Vec<(u64, f64)> {
+    std::fs::read_to_string(dir.join("history.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let c: Vec<&str> = l.split(',').collect();
+            (c[0].parse().unwrap(), c[1].parse().unwrap())
+        })
+        .collect()
+}
+
+fn assert_rc_matches_history(dir: &Path) {
+    let read = read_tb(dir);
+    let want = history_best(dir);
+    assert!(!want.is_empty());
+    let got = &read.scalars["rc/best_fitness"];
+    assert_eq!(got.len(), want.len(), "one step per generation: {got:?}");
+    for ((gs, gv), (ws, wv)) in got.iter().zip(&want) {
+        assert_eq!(gs, ws, "step = generation");
+        assert_eq!(*gv, *wv as f32 as f64, "generation {ws}");
+    }
+}
+
+#[test]
+fn rc_task_runs_write_events_with_the_generation_as_step() {
+    let d = tempdir("rc");
+    std::fs::create_dir_all(&d).unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let p = |s: &str| d.join(s).display().to_string();
+    // Chapters 3, 5, 6: `rc evolve` of a modular agent.
+    let cfg = root.join("configs/rc_task/static_sm.toml");
+    deepga_ok(&[
+        "rc",
+        "evolve",
+        cfg.to_str().unwrap(),
+        "--max-generations",
+        "3",
+        "--robustness-worlds",
+        "20",
+        "--out",
+        &p("modular"),
+    ]);
+    assert_rc_matches_history(&d.join("modular"));
+    // Chapter 4: one generation, then resumed to three (two sessions, no step twice).
+    let shipped =
+        std::fs::read_to_string(root.join("configs/rc_task/neat/exp1_hyperneat.toml")).unwrap();
+    let dn = root.join("configs/rc_task/pre_evolved_dn.json");
+    std::fs::write(
+        d.join("hyperneat.toml"),
+        shipped.replace("../pre_evolved_dn.json", dn.to_str().unwrap()),
+    )
+    .unwrap();
+    deepga_ok(&[
+        "rc",
+        "evolve",
+        &p("hyperneat.toml"),
+        "--max-generations",
+        "1",
+        "--robustness-worlds",
+        "20",
+        "--out",
+        &p("neat"),
+    ]);
+    let c = std::fs::read_to_string(d.join("neat/config.toml")).unwrap();
+    std::fs::write(
+        d.join("neat/config.toml"),
+        c.replace("max_generations = 1", "max_generations = 3"),
+    )
+    .unwrap();
+    deepga_ok(&["rc", "resume", &p("neat"), "--robustness-worlds", "20"]);
+    let files = deepga::output::tensorboard::event_files(&d.join("neat/tb")).unwrap();
+    assert_eq!(files.len(), 2, "{files:?}");
+    assert_rc_matches_history(&d.join("neat"));
+    assert_eq!(history_best(&d.join("neat")).len(), 3);
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -10,6 +10,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use super::rc_common::{bar, print_robustness};
 use anyhow::{bail, Result};
+use deepga::output::tensorboard::{EventWriter, SummaryValue, TB_DIR};
 use deepga::output::{create_new_dir as create_out_dir, write_atomic};
 
 use deepga::rc::agents::{play_world, ModularAgent, WorldResult};
@@ -357,6 +358,9 @@ fn cmd_evolve(
     );
     let pb = bar(cfg.ga.max_generations as u64, "generations");
     let rb = bar(cfg.robustness.worlds as u64, "robustness ");
+    // TensorBoard events per generation, step = generation (the run has no resume).
+    let mut tb = EventWriter::create(&dir.join(TB_DIR))?;
+    let mut tb_err = None;
     let r = evolve_agent(
         &cfg,
         &template,
@@ -364,11 +368,21 @@ fn cmd_evolve(
         |s| {
             pb.set_position(s.generation as u64);
             pb.set_message(format!("best {:.1} mean {:.3}", s.best, s.mean));
+            let values = vec![
+                SummaryValue::scalar("rc/best_fitness", s.best),
+                SummaryValue::scalar("rc/mean_fitness", s.mean),
+            ];
+            if let Err(e) = tb.write(s.generation as i64, values) {
+                tb_err.get_or_insert(e);
+            }
         },
         |n| rb.inc(n),
     )?;
     pb.finish_and_clear();
     rb.finish_and_clear();
+    if let Some(e) = tb_err {
+        return Err(e.into());
+    }
     println!(
         "{} seed {}: solved = {} after {} generations (best fitness {}, {:.1} s)",
         cfg.name, seed, r.ga.solved, r.ga.generations, r.ga.best_fitness, r.ga_seconds

@@ -5,6 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
+use deepga::output::tensorboard::{truncate_events, EventWriter, SummaryValue, TB_DIR};
 use deepga::output::{create_new_dir as create_out_dir, write_atomic};
 use deepga::rc::neat::genome::Genome;
 use deepga::rc::neat::hyperneat::{Substrate, WEIGHT_SCALE};
@@ -162,6 +163,12 @@ fn run_to_end(cfg: &NeatConfig, st: &mut RunState, dir: &Path, quiet: bool) -> R
     if quiet {
         pb.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
+    // TensorBoard events, step = generation, written before each checkpoint; a new file
+    // per session, after dropping the events past the checkpoint (see
+    // `deepga::output::tensorboard`): no generation twice after a resume.
+    let done = st.history.len() as i64;
+    truncate_events(&dir.join(TB_DIR), |e| e.step < done)?;
+    let mut tb: Option<EventWriter> = None;
     while !st.done(cfg) {
         let s = st.step(cfg, &table);
         pb.set_position(st.generation as u64);
@@ -169,6 +176,22 @@ fn run_to_end(cfg: &NeatConfig, st: &mut RunState, dir: &Path, quiet: bool) -> R
             "best {:.2} mean {:.3} species {}",
             s.best, s.mean, s.species
         ));
+        if tb.is_none() {
+            tb = Some(EventWriter::create(&dir.join(TB_DIR))?);
+        }
+        if let Some(w) = tb.as_mut() {
+            w.write(
+                s.generation as i64,
+                vec![
+                    SummaryValue::scalar("rc/best_fitness", s.best),
+                    SummaryValue::scalar("rc/mean_fitness", s.mean),
+                    SummaryValue::scalar("rc/species", s.species as f64),
+                    SummaryValue::scalar("rc/compat_thresh", s.compat_thresh),
+                    SummaryValue::scalar("rc/best_added_nodes", s.best_added_nodes as f64),
+                    SummaryValue::scalar("rc/best_added_links", s.best_added_links as f64),
+                ],
+            )?;
+        }
         write_atomic(
             &dir.join("checkpoint.json"),
             serde_json::to_string(&st)?.as_bytes(),
