@@ -3,7 +3,8 @@ use std::process::Command;
 
 fn deepga(args: &[&str], roms: Option<&std::path::Path>) -> (i32, String) {
     let mut c = Command::new(env!("CARGO_BIN_EXE_deepga"));
-    c.args(args);
+    // In a temporary folder: a default output (`results/`) never lands in the tree.
+    c.current_dir(std::env::temp_dir()).args(args);
     if let Some(r) = roms {
         c.env("DEEPGA_ROMS", r);
     }
