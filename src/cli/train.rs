@@ -119,6 +119,14 @@ pub fn study(plan_path: &Path, quiet: bool, cluster: &ClusterArgs) -> Result<()>
     for p in &rep.charts {
         println!("wrote {}", p.display());
     }
+    if let Some(t) = &rep.table {
+        if let Some(dir) = t.csv_path.parent() {
+            println!(
+                "wrote {}",
+                dir.join(deepga::report::html::REPORT_HTML).display()
+            );
+        }
+    }
     Ok(())
 }
 

@@ -132,7 +132,7 @@ impl SummaryValue {
 
 fn masked_crc(bytes: &[u8]) -> u32 {
     let c = crc32c::crc32c(bytes);
-    (c.rotate_right(15)).wrapping_add(0xa282_ead8)
+    c.rotate_right(15).wrapping_add(0xa282_ead8)
 }
 
 /// One TFRecord holding `event`.
@@ -216,8 +216,14 @@ pub fn read_events(path: &Path) -> Result<Vec<Event>, FileError> {
 
 /// Rewrites every event file of `dir` (atomically, one by one) keeping its
 /// `file_version` event and the events `keep` accepts, and dropping a record torn by a
-/// kill. A resumed run calls it with the steps its checkpoint covers.
+/// kill (and the temporary files of a rewrite a kill interrupted). A resumed run calls
+/// it with the steps its checkpoint covers.
 pub fn truncate_events(dir: &Path, keep: impl Fn(&Event) -> bool) -> Result<(), FileError> {
+    // A kill inside one of these rewrites leaves its temporary file, whose name
+    // TensorBoard would read as an event file too ("tfevents" in it): remove it first.
+    if dir.is_dir() {
+        super::remove_stale_temps(dir)?;
+    }
     for path in event_files(dir)? {
         let events = read_events(&path)?;
         let mut out = Vec::new();
@@ -303,13 +309,11 @@ mod tests {
 
     #[test]
     fn masked_crc_of_tensorflow() {
-        // TensorFlow's crc32c.h: Mask(Value("")) etc.; CRC-32C("123456789") = 0xe3069283.
+        // CRC-32C("123456789") = 0xe3069283 (the check value of the CRC catalogue);
+        // TensorFlow's crc32c::Mask is ((crc >> 15) | (crc << 17)) + 0xa282ead8,
+        // here worked out by hand: 0xc78ab0e5.
         assert_eq!(crc32c::crc32c(b"123456789"), 0xe306_9283);
-        let c: u32 = 0xe306_9283;
-        assert_eq!(
-            masked_crc(b"123456789"),
-            ((c >> 15) | (c << 17)).wrapping_add(0xa282_ead8)
-        );
+        assert_eq!(masked_crc(b"123456789"), 0xc78a_b0e5);
     }
 
     #[test]
@@ -350,7 +354,14 @@ mod tests {
         bytes.extend_from_slice(&tail[..7]);
         std::fs::write(&path, &bytes).unwrap();
         assert_eq!(read_events(&path).unwrap().len(), 4);
+        // What a kill inside a rewrite leaves: the next truncation removes it.
+        let stale = dir.join(format!(
+            "{}.4000000000.3.tmp",
+            path.file_name().unwrap().to_str().unwrap()
+        ));
+        std::fs::write(&stale, b"x").unwrap();
         truncate_events(&dir, |e| e.step <= 20).unwrap();
+        assert!(!stale.exists());
         let e = read_events(&path).unwrap();
         assert_eq!(e.iter().map(|e| e.step).collect::<Vec<_>>(), [0, 10, 20]);
         let next = EventWriter::create(&dir).unwrap();
