@@ -60,7 +60,11 @@ fn the_tests_leave_the_tree_clean() {
         ])
         .output()
         .expect("git is needed to check the tree");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = String::from_utf8_lossy(&out.stdout).into_owned();
     let owned = ["target/", ".deps/", "ale_roms/"];
     let new: Vec<&str> = text

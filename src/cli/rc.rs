@@ -11,7 +11,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use super::rc_common::{bar, print_robustness};
 use anyhow::{bail, Result};
 use deepga::output::tensorboard::{EventWriter, SummaryValue, TB_DIR};
-use deepga::output::{create_new_dir as create_out_dir, write_atomic};
+use deepga::output::{create_new_dir as create_out_dir, write_atomic, FolderLock};
 
 use deepga::rc::agents::{play_world, ModularAgent, WorldResult};
 use deepga::rc::config::{AgentFile, ExperimentConfig};
@@ -346,6 +346,8 @@ fn cmd_evolve(
     let dir =
         out.unwrap_or_else(|| PathBuf::from(format!("results/rc/{}/seed_{}", cfg.name, seed)));
     create_out_dir(&dir)?;
+    let _lock = FolderLock::acquire(&dir)?;
+    deepga::provenance::record(&dir, "rc evolve")?;
     let template = cfg.template()?;
     eprintln!(
         "rc evolve: {} seed {} ({} genes, population {}, cap {}) -> {}",
@@ -421,6 +423,8 @@ fn cmd_experiment(
         ))
     });
     create_out_dir(&dir)?;
+    let _lock = FolderLock::acquire(&dir)?;
+    deepga::provenance::record(&dir, "rc experiment")?;
     std::fs::create_dir_all(dir.join("genomes"))?;
     let template = cfg.template()?;
     write_atomic(&dir.join("config.toml"), toml::to_string(&cfg)?.as_bytes())?;
