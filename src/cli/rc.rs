@@ -8,9 +8,10 @@
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
+use super::rc_common::{bar, print_robustness};
 use anyhow::{bail, Result};
+use deepga::output::tensorboard::{EventWriter, SummaryValue, TB_DIR};
 use deepga::output::{create_new_dir as create_out_dir, write_atomic, FolderLock};
-use indicatif::{ProgressBar, ProgressStyle};
 
 use deepga::rc::agents::{play_world, ModularAgent, WorldResult};
 use deepga::rc::config::{AgentFile, ExperimentConfig};
@@ -298,16 +299,6 @@ fn load_config(path: &Path, o: Overrides) -> Result<ExperimentConfig> {
     Ok(cfg)
 }
 
-pub(crate) fn bar(len: u64, what: &str) -> ProgressBar {
-    let pb = ProgressBar::new(len);
-    let style = ProgressStyle::with_template(&format!(
-        "{what} {{bar:30}} {{pos}}/{{len}} [{{elapsed_precise}}] {{msg}}"
-    ))
-    .unwrap_or_else(|_| ProgressStyle::default_bar());
-    pb.set_style(style);
-    pb
-}
-
 fn write_evolve_files(dir: &Path, cfg: &ExperimentConfig, r: &EvolveResult) -> Result<()> {
     let mut resolved = cfg.clone();
     resolved.seed = r.seed;
@@ -344,22 +335,6 @@ fn write_evolve_files(dir: &Path, cfg: &ExperimentConfig, r: &EvolveResult) -> R
     Ok(())
 }
 
-/// Prints a Robustness-Test report on one line.
-pub fn print_robustness(r: &RobustnessReport, seconds: f64) {
-    println!(
-        "robustness: {}/{} completed ({:.2} %), mean age {:.2}, deaths trap {} water {} age {} stuck {} ({:.2} s)",
-        r.completed,
-        r.worlds,
-        r.completion * 100.0,
-        r.mean_age,
-        r.deaths.trap,
-        r.deaths.water,
-        r.deaths.age,
-        r.deaths.stuck,
-        seconds
-    );
-}
-
 fn cmd_evolve(
     config: &Path,
     seed: Option<u64>,
@@ -385,6 +360,9 @@ fn cmd_evolve(
     );
     let pb = bar(cfg.ga.max_generations as u64, "generations");
     let rb = bar(cfg.robustness.worlds as u64, "robustness ");
+    // TensorBoard events per generation, step = generation (the run has no resume).
+    let mut tb = EventWriter::create(&dir.join(TB_DIR))?;
+    let mut tb_err = None;
     let r = evolve_agent(
         &cfg,
         &template,
@@ -392,11 +370,21 @@ fn cmd_evolve(
         |s| {
             pb.set_position(s.generation as u64);
             pb.set_message(format!("best {:.1} mean {:.3}", s.best, s.mean));
+            let values = vec![
+                SummaryValue::scalar("rc/best_fitness", s.best),
+                SummaryValue::scalar("rc/mean_fitness", s.mean),
+            ];
+            if let Err(e) = tb.write(s.generation as i64, values) {
+                tb_err.get_or_insert(e);
+            }
         },
         |n| rb.inc(n),
     )?;
     pb.finish_and_clear();
     rb.finish_and_clear();
+    if let Some(e) = tb_err {
+        return Err(e.into());
+    }
     println!(
         "{} seed {}: solved = {} after {} generations (best fitness {}, {:.1} s)",
         cfg.name, seed, r.ga.solved, r.ga.generations, r.ga.best_fitness, r.ga_seconds
