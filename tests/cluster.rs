@@ -329,9 +329,16 @@ fn workers_refuse_other_versions_and_config_hashes() {
         config_hash: cfg.hash(),
         claim_timeout_ms: 60_000,
     };
-    let _: () = con
-        .set(deepga::cluster::RUN_KEY, serde_json::to_vec(&run).unwrap())
-        .unwrap();
+    let keys = deepga::cluster::RunKeys::new("r");
+    let publish = |con: &mut redis::Connection, run: &deepga::cluster::RunInfo| {
+        let _: () = redis::pipe()
+            .set(&keys.info, serde_json::to_vec(run).unwrap())
+            .set(&keys.lease, &run.session)
+            .sadd(deepga::cluster::RUNS, "r")
+            .query(con)
+            .unwrap();
+    };
+    publish(&mut con, &run);
     let err = worker_error(&server, None);
     assert!(
         err.contains("deepga 0.0.0-other") && err.contains("same version"),
@@ -339,16 +346,15 @@ fn workers_refuse_other_versions_and_config_hashes() {
     );
 
     run.version = deepga::cluster::VERSION.into();
-    let _: () = con
-        .set(deepga::cluster::RUN_KEY, serde_json::to_vec(&run).unwrap())
-        .unwrap();
+    publish(&mut con, &run);
+    deepga::cluster::ensure_group(&mut con, &keys.jobs).unwrap();
     let job = deepga::cluster::JobMsg {
         version: deepga::cluster::VERSION.into(),
         session: "s1".into(),
         config_hash: "0123456789abcdef".into(),
         generation: 0,
         phase: deepga::eval::Phase::Train,
-        pool_key: "deepga:pool:s1:0:train".into(),
+        pool_key: keys.pool("s1", 0, deepga::eval::Phase::Train),
         sigma: 0.002,
         index: 0,
         job: deepga::eval::Job {
@@ -359,7 +365,7 @@ fn workers_refuse_other_versions_and_config_hashes() {
     };
     let _: String = con
         .xadd(
-            deepga::cluster::JOBS,
+            &keys.jobs,
             "*",
             &[("job", serde_json::to_vec(&job).unwrap())],
         )
@@ -580,4 +586,124 @@ fn a_study_on_the_cluster_equals_the_local_study() {
     ] {
         assert_eq!(outcome(&local.join(run)), outcome(&dist.join(run)), "{run}");
     }
+}
+
+/// Every key of the runs on a Redis (none are left once they finished).
+fn run_keys(con: &mut redis::Connection) -> Vec<String> {
+    let mut keys: Vec<String> = redis::cmd("KEYS").arg("deepga:run*").query(con).unwrap();
+    keys.sort();
+    keys
+}
+
+/// `jobs.csv`: its header, then one row per played job of every batch (train, validate
+/// and final), each with as many episodes as the batch's jobs play and no duplicates.
+fn check_jobs_csv(dir: &Path, generations: u64, population: usize, final_episodes: usize) {
+    let text = std::fs::read_to_string(dir.join("jobs.csv")).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next(),
+        Some("generation,phase,job,episodes,frames,worker,start,end")
+    );
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert!(rows.iter().all(|r| r.len() == 8), "{text}");
+    let mut seen = std::collections::BTreeSet::new();
+    for r in &rows {
+        assert!(seen.insert((r[0], r[1], r[2])), "duplicate row {r:?}");
+        let (start, end): (f64, f64) = (r[6].parse().unwrap(), r[7].parse().unwrap());
+        assert!(start > 1.7e9 && end >= start, "{r:?}");
+        assert_eq!(r[6].split('.').nth(1).map(str::len), Some(6), "{r:?}");
+        assert!(!r[5].is_empty());
+    }
+    for g in 0..generations {
+        let train: Vec<_> = rows
+            .iter()
+            .filter(|r| r[0] == g.to_string() && r[1] == "train")
+            .collect();
+        assert_eq!(train.len(), population, "generation {g}: {text}");
+        assert!(rows
+            .iter()
+            .any(|r| r[0] == g.to_string() && r[1] == "validate"));
+    }
+    let final_eps: usize = rows
+        .iter()
+        .filter(|r| r[1] == "final")
+        .map(|r| r[3].parse::<usize>().unwrap())
+        .sum();
+    assert_eq!(final_eps, final_episodes, "{text}");
+}
+
+#[test]
+fn two_runs_on_one_redis_share_the_workers_and_each_equals_its_local_run() {
+    // Two configs (different seeds), two masters started together on one Redis, two
+    // workers serving both.
+    let a = tiny(600, 3);
+    let mut b = tiny(600, 3);
+    b.push("seed=7".into());
+    let (local_a, local_b) = (local_run(&a, "local-two-a"), local_run(&b, "local-two-b"));
+    let server = RedisServer::start_with_user("deepga", &redis_support::random_password());
+    let _w = Procs(vec![worker(&server, "w1"), worker(&server, "w2")]);
+    let url = server.url();
+    let (da, db) = (
+        tempdir("two-a").join("run-a"),
+        tempdir("two-b").join("run-b"),
+    );
+    let spawn = |dir: &Path, o: &[String]| {
+        let d = dir.display().to_string();
+        command(&server, &master_args(&url, &d, o))
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let (ma, mb) = (spawn(&da, &a), spawn(&db, &b));
+    for m in [ma, mb] {
+        let out = m.wait_with_output().unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    assert_eq!(outcome(&local_a), outcome(&da));
+    assert_eq!(outcome(&local_b), outcome(&db));
+    // Each run's jobs.csv: 3 generations of 6 training jobs, the final 2 episodes.
+    check_jobs_csv(&da, 3, 6, 2);
+    check_jobs_csv(&local_a, 3, 6, 2);
+    let mut con = connection(&server);
+    assert_eq!(run_keys(&mut con), Vec::<String>::new(), "finished runs left keys");
+}
+
+#[test]
+fn a_second_master_of_a_live_run_is_refused() {
+    let o = tiny(4000, 3);
+    let server = RedisServer::start_with_user("deepga", &redis_support::random_password());
+    let _w = Procs(vec![worker(&server, "w1")]);
+    let url = server.url();
+    // The same folder name under two roots: the same run id.
+    let (first, second) = (tempdir("dup-1").join("run"), tempdir("dup-2").join("run"));
+    let d1 = first.display().to_string();
+    let _m = Procs(vec![command(&server, &master_args(&url, &d1, &o))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()]);
+    let mut con = connection(&server);
+    wait_for("the first master's lease", || {
+        redis::cmd("EXISTS")
+            .arg("deepga:run:run:lease")
+            .query::<bool>(&mut con)
+            .unwrap_or(false)
+    });
+    let d2 = second.display().to_string();
+    let out = command(&server, &master_args(&url, &d2, &o))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    let last = err.trim_end().lines().last().unwrap_or("").to_string();
+    assert!(
+        last.starts_with("error: run run is already live on Redis"),
+        "{err}"
+    );
+    assert!(!second.exists(), "the refused run wrote nothing");
 }

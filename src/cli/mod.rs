@@ -167,6 +167,10 @@ pub enum Cmd {
         /// Hide the status line.
         #[arg(long)]
         quiet: bool,
+        /// Budget of the parameter cache over every live run, in MB (default 2048 per
+        /// thread: fits a node with 4 GB per core).
+        #[arg(long, value_name = "MB")]
+        cache_mb: Option<usize>,
     },
     /// Export an elite's weights (safetensors, PyTorch layout) and a JSON architecture file.
     Export {
@@ -310,6 +314,7 @@ pub fn run() -> Result<ExitCode> {
             threads,
             name,
             quiet,
+            cache_mb,
         } => {
             let opts = deepga::cluster::worker::WorkerOptions {
                 cluster: deepga::cluster::ClusterOptions::from_env(&redis)?,
@@ -318,6 +323,7 @@ pub fn run() -> Result<ExitCode> {
                 simulate: false,
                 quiet,
                 stop: None,
+                cache_mb,
             };
             deepga::cluster::worker::serve(&opts)?;
         }

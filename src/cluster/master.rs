@@ -1,17 +1,29 @@
 //! The master's side: an [`Evaluator`] that plays batches on the cluster's workers.
+//!
+//! A master holds a lease on its run id (the key `deepga:run:<id>:lease`, its session
+//! id, refreshed every [`LEASE_REFRESH`] by a thread of its own and expiring [`LEASE`]
+//! after the last refresh). A master that finds the lease held watches it for up to one
+//! lease period: a live master refreshes it (and the newcomer stops with a one-line
+//! error), a killed one does not (and the lease expires, so a resume goes ahead). When
+//! the evaluator is dropped (the run finished, stopped or failed) it removes every key
+//! of its run and its registry entry; a resume needs none of them (it publishes its
+//! run again from the checkpoint).
 use super::{
-    ensure_group, field, fresh_id, BatchInfo, ClusterError, ClusterOptions, JobMsg, Link,
-    ResultMeta, RunInfo, BATCH_KEY, GROUP, JOBS, RESULTS, RUN_KEY, VERSION,
+    count_threads, ensure_group, field, fresh_id, BatchInfo, ClusterError, ClusterOptions,
+    JobMsg, Link, ResultMeta, RunInfo, RunKeys, GROUP, LEASE, LEASE_REFRESH, RUNS, VERSION,
 };
 use crate::config::Config;
-use crate::eval::{io_shape, make_env, Batch, Episode, EvalError, Evaluator, OnJob};
+use crate::eval::{
+    io_shape, make_env, split_jobs, Batch, Episode, EvalError, Evaluator, Job, OnJob, Phase,
+};
 use crate::genome::{Genome, ParamCache};
 use crate::nn::{layout, IoShape, Layout};
 use redis::streams::{
     StreamAutoClaimOptions, StreamAutoClaimReply, StreamMaxlen, StreamReadOptions, StreamReadReply,
 };
 use redis::{Commands, Connection, RedisError};
-use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// Pool keys expire after a day, so a crashed master leaves nothing for long.
@@ -20,7 +32,7 @@ const POOL_TTL_SECS: u64 = 86_400;
 /// What the master counts over a run (reported by `deepga bench --redis` and tests).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct MasterStats {
-    /// Results accepted (one per job).
+    /// Results accepted (one per played job).
     pub accepted: u64,
     /// Identical duplicates dropped.
     pub duplicates: u64,
@@ -28,22 +40,175 @@ pub struct MasterStats {
     pub stale: u64,
     /// Jobs reclaimed from silent workers and requeued.
     pub requeued: u64,
+    /// Jobs played after splitting (equal to the batches' jobs when nothing was split).
+    pub played: u64,
+}
+
+/// The thread that keeps the master's lease.
+struct Lease {
+    stop: Arc<AtomicBool>,
+    /// The session that took the lease over, if this master lost it.
+    lost: Arc<Mutex<Option<String>>>,
+    handle: Option<std::thread::JoinHandle<()>>,
+}
+
+/// Refreshes the lease if this session holds it (or takes it again if it is gone, as
+/// after a Redis restart); returns 1, or the session holding it.
+const LEASE_SCRIPT: &str = r#"
+local v = redis.call('GET', KEYS[1])
+if v == false then
+  redis.call('SET', KEYS[1], ARGV[1], 'PX', ARGV[2])
+  return 1
+end
+if v == ARGV[1] then
+  redis.call('PEXPIRE', KEYS[1], ARGV[2])
+  return 1
+end
+return v
+"#;
+
+/// Deletes the lease only if this session holds it.
+const RELEASE_SCRIPT: &str = r#"
+if redis.call('GET', KEYS[1]) == ARGV[1] then
+  return redis.call('DEL', KEYS[1])
+end
+return 0
+"#;
+
+impl Lease {
+    fn start(opts: &ClusterOptions, keys: &RunKeys, session: &str) -> Self {
+        let stop = Arc::new(AtomicBool::new(false));
+        let lost = Arc::new(Mutex::new(None));
+        let (s, l) = (stop.clone(), lost.clone());
+        let (opts, key, session) = (opts.clone(), keys.lease.clone(), session.to_string());
+        let handle = std::thread::spawn(move || {
+            let script = redis::Script::new(LEASE_SCRIPT);
+            let mut link = None;
+            let mut last = Instant::now();
+            while !s.load(Ordering::Relaxed) {
+                std::thread::sleep(Duration::from_millis(50));
+                if last.elapsed() < LEASE_REFRESH {
+                    continue;
+                }
+                last = Instant::now();
+                if link.is_none() {
+                    link = Link::open_quiet(&opts, "master (lease)").ok();
+                }
+                let Some(link) = link.as_mut() else { continue };
+                let r: Result<redis::Value, _> = link.call(|con| {
+                    script
+                        .key(&key)
+                        .arg(&session)
+                        .arg(LEASE.as_millis() as u64)
+                        .invoke(con)
+                });
+                if let Ok(redis::Value::BulkString(other)) = r {
+                    if let Ok(mut g) = l.lock() {
+                        *g = Some(String::from_utf8_lossy(&other).into_owned());
+                    }
+                    return;
+                }
+            }
+        });
+        Self {
+            stop,
+            lost,
+            handle: Some(handle),
+        }
+    }
+
+    fn lost(&self) -> Option<String> {
+        self.lost.lock().ok().and_then(|g| g.clone())
+    }
+}
+
+impl Drop for Lease {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+/// Takes the run's lease for `session`. A lease held by another session is watched for
+/// up to one lease period: refreshed, it belongs to a live master ([`ClusterError::Live`]);
+/// not refreshed, it expires and is taken.
+fn acquire_lease(
+    link: &mut Link,
+    keys: &RunKeys,
+    session: &str,
+    url: &str,
+) -> Result<(), ClusterError> {
+    let live = || ClusterError::Live {
+        run_id: keys.run_id.clone(),
+        url: super::redacted(url),
+    };
+    let started = Instant::now();
+    let mut seen: Option<(String, i64, Instant)> = None;
+    loop {
+        let took: Option<String> = link.call(|con| {
+            redis::cmd("SET")
+                .arg(&keys.lease)
+                .arg(session)
+                .arg("NX")
+                .arg("PX")
+                .arg(LEASE.as_millis() as u64)
+                .query(con)
+        })?;
+        if took.is_some() {
+            return Ok(());
+        }
+        let (holder, ttl): (Option<String>, i64) = link.call(|con| {
+            redis::pipe()
+                .get(&keys.lease)
+                .cmd("PTTL")
+                .arg(&keys.lease)
+                .query(con)
+        })?;
+        let now = Instant::now();
+        match (&holder, &seen) {
+            (Some(h), Some((h0, ttl0, t0))) => {
+                let expected = ttl0 - now.duration_since(*t0).as_millis() as i64;
+                // Refreshed (or taken by a third master) since we first looked.
+                if h != h0 || ttl > expected + 300 {
+                    return Err(live());
+                }
+            }
+            (Some(h), None) => {
+                eprintln!(
+                    "master: run {} holds a lease on Redis (session {h}): waiting up to {:.0} s to see whether its master is alive",
+                    keys.run_id,
+                    ttl.max(0) as f64 / 1e3
+                );
+                seen = Some((h.clone(), ttl, now));
+            }
+            _ => {}
+        }
+        if started.elapsed() > 2 * LEASE {
+            return Err(live());
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
 }
 
 /// Evaluation on the cluster's workers.
 pub struct RedisEvaluator {
     link: Link,
     run: RunInfo,
+    keys: RunKeys,
     layout: Layout,
     io: IoShape,
     cache: ParamCache,
     claim_timeout: Duration,
     stats: MasterStats,
-    previous_pool: Option<String>,
+    /// Pool keys of this session still in Redis (the current and the previous batch).
+    pools: Vec<String>,
+    lease: Lease,
 }
 
 impl RedisEvaluator {
-    /// Connects, starts a new session of run `run_id` and publishes it.
+    /// Connects, takes the lease of run `run_id`, starts a new session and publishes it.
     pub fn new(cfg: &Config, run_id: &str, opts: &ClusterOptions) -> Result<Self, ClusterError> {
         let env = make_env(&cfg.env)?;
         let io = io_shape(env.as_ref());
@@ -57,18 +222,23 @@ impl RedisEvaluator {
             config_hash: cfg.hash(),
             claim_timeout_ms: opts.claim_timeout.as_millis() as u64,
         };
+        let keys = RunKeys::new(run_id);
         let mut link = Link::open(opts, "master")?;
-        let r = run.clone();
-        link.call(|con| publish_run(con, &r))?;
+        acquire_lease(&mut link, &keys, &run.session, &opts.url)?;
+        let lease = Lease::start(opts, &keys, &run.session);
+        let (r, k) = (run.clone(), keys.clone());
+        link.call(|con| publish_run(con, &k, &r))?;
         Ok(Self {
             link,
             run,
+            keys,
             cache: ParamCache::new(layout.clone()),
             layout,
             io,
             claim_timeout: opts.claim_timeout,
             stats: MasterStats::default(),
-            previous_pool: None,
+            pools: Vec::new(),
+            lease,
         })
     }
 
@@ -80,10 +250,12 @@ impl RedisEvaluator {
         &self.run.session
     }
 
-    fn job_msgs(&self, batch: &Batch, pool_key: &str) -> Vec<Vec<u8>> {
-        batch
-            .jobs
-            .iter()
+    pub fn keys(&self) -> &RunKeys {
+        &self.keys
+    }
+
+    fn job_msgs(&self, batch: &Batch, jobs: &[Job], pool_key: &str) -> Vec<Vec<u8>> {
+        jobs.iter()
             .enumerate()
             .map(|(index, job)| {
                 serde_json::to_vec(&JobMsg {
@@ -103,27 +275,68 @@ impl RedisEvaluator {
     }
 }
 
-/// A new session: the run key, a fresh jobs stream and group (jobs of a dead master's
-/// session go with the old stream), an empty results stream.
-fn publish_run(con: &mut Connection, run: &RunInfo) -> Result<(), RedisError> {
+impl Drop for RedisEvaluator {
+    /// The run is over (finished, stopped or failed): its keys go, one attempt each (a
+    /// Redis that is gone keeps them until the pool keys expire or the run resumes).
+    fn drop(&mut self) {
+        self.lease.stop.store(true, Ordering::Relaxed);
+        if let Some(h) = self.lease.handle.take() {
+            let _ = h.join();
+        }
+        let keys = self.keys.clone();
+        let pools = std::mem::take(&mut self.pools);
+        let session = self.run.session.clone();
+        self.link.try_once(|con| {
+            let mut p = redis::pipe();
+            p.atomic()
+                .del(&keys.jobs)
+                .ignore()
+                .del(&keys.results)
+                .ignore()
+                .del(&keys.batch)
+                .ignore()
+                .del(&keys.info)
+                .ignore()
+                .srem(RUNS, &keys.run_id)
+                .ignore();
+            for k in &pools {
+                p.del(k).ignore();
+            }
+            p.query::<()>(con)?;
+            redis::Script::new(RELEASE_SCRIPT)
+                .key(&keys.lease)
+                .arg(&session)
+                .invoke::<i64>(con)
+                .map(|_| ())
+        });
+    }
+}
+
+/// A new session: the run's info key, a fresh jobs stream and group (jobs of a dead
+/// master's session go with the old stream), an empty results stream; the run in the
+/// registry.
+fn publish_run(con: &mut Connection, keys: &RunKeys, run: &RunInfo) -> Result<(), RedisError> {
     let json = serde_json::to_vec(run).unwrap_or_default();
     redis::pipe()
         .atomic()
-        .del(JOBS)
+        .del(&keys.jobs)
         .ignore()
-        .del(RESULTS)
+        .del(&keys.results)
         .ignore()
-        .del(BATCH_KEY)
+        .del(&keys.batch)
         .ignore()
-        .set(RUN_KEY, json)
+        .set(&keys.info, json)
+        .ignore()
+        .sadd(RUNS, &keys.run_id)
         .ignore()
         .query::<()>(con)?;
-    ensure_group(con)
+    ensure_group(con, &keys.jobs)
 }
 
 /// Publishes the batch: pool, batch marker, then the given jobs (one pipeline).
 fn publish_batch(
     con: &mut Connection,
+    keys: &RunKeys,
     info: &BatchInfo,
     pool: &[Genome],
     jobs: &[&[u8]],
@@ -135,10 +348,10 @@ fn publish_batch(
         POOL_TTL_SECS,
     )
     .ignore()
-    .set(BATCH_KEY, serde_json::to_vec(info).unwrap_or_default())
+    .set(&keys.batch, serde_json::to_vec(info).unwrap_or_default())
     .ignore();
     for j in jobs {
-        p.xadd(JOBS, "*", &[("job", *j)]).ignore();
+        p.xadd(&keys.jobs, "*", &[("job", *j)]).ignore();
     }
     p.query::<()>(con)
 }
@@ -162,38 +375,73 @@ impl Evaluator for RedisEvaluator {
 
     fn describe(&self) -> String {
         format!(
-            "workers on Redis {} (session {})",
+            "workers on Redis {} (run {}, session {})",
             super::redacted(&self.link.opts.url),
+            self.run.run_id,
             self.run.session
         )
+    }
+
+    fn plays_final(&self) -> bool {
+        true
     }
 }
 
 impl RedisEvaluator {
+    fn check_lease(&self) -> Result<(), ClusterError> {
+        match self.lease.lost() {
+            Some(other) => Err(ClusterError::LeaseLost {
+                run_id: self.run.run_id.clone(),
+                url: super::redacted(&self.link.opts.url),
+                other,
+            }),
+            None => Ok(()),
+        }
+    }
+
     fn play(&mut self, batch: &Batch, on_job: OnJob) -> Result<Vec<Vec<Episode>>, ClusterError> {
+        self.check_lease()?;
         let info = BatchInfo {
             session: self.run.session.clone(),
             generation: batch.generation,
             phase: batch.phase,
-            pool_key: format!(
-                "deepga:pool:{}:{}:{}",
-                self.run.session,
-                batch.generation,
-                batch.phase.label()
-            ),
+            pool_key: self
+                .keys
+                .pool(&self.run.session, batch.generation, batch.phase),
         };
-        let msgs = self.job_msgs(batch, &info.pool_key);
+        // Split to the pool's width: the live worker threads (of every run) at the
+        // time the batch goes out. The final evaluation is one episode per job already.
+        let width = match batch.phase {
+            Phase::Final => 0,
+            _ => self.link.call(count_threads)?,
+        };
+        let plan = split_jobs(&batch.jobs, width);
+        let played: Vec<Job> = plan
+            .iter()
+            .map(|(i, r)| {
+                let j = &batch.jobs[*i];
+                Job {
+                    recipe: j.recipe,
+                    episode_seeds: j.episode_seeds[r.clone()].to_vec(),
+                    frame_cap: j.frame_cap,
+                }
+            })
+            .collect();
+        let msgs = self.job_msgs(batch, &played, &info.pool_key);
         let n = msgs.len();
         {
             let all: Vec<&[u8]> = msgs.iter().map(|m| m.as_slice()).collect();
-            let (run, info) = (self.run.clone(), info.clone());
+            let (run, info, keys) = (self.run.clone(), info.clone(), self.keys.clone());
             self.link.run(
                 |con| {
-                    con.xtrim::<_, ()>(RESULTS, StreamMaxlen::Equals(0))?;
-                    publish_batch(con, &info, &batch.pool, &all)
+                    con.xtrim::<_, ()>(&keys.results, StreamMaxlen::Equals(0))?;
+                    publish_batch(con, &keys, &info, &batch.pool, &all)
                 },
-                |con| publish_run(con, &run),
+                |con| publish_run(con, &keys, &run),
             )?;
+        }
+        if !self.pools.contains(&info.pool_key) {
+            self.pools.push(info.pool_key.clone());
         }
         // While the workers play, follow the pool here too (one mutation per member),
         // for the elite's parameters.
@@ -201,40 +449,43 @@ impl RedisEvaluator {
             .prepare(&batch.pool, batch.sigma)
             .map_err(EvalError::from)?;
 
+        let results_key = self.keys.results.clone();
         let mut results: Vec<Option<(Vec<u8>, String)>> = vec![None; n];
-        let mut out: Vec<Vec<Episode>> = vec![Vec::new(); n];
+        let mut sub: Vec<Vec<Episode>> = vec![Vec::new(); n];
         let mut missing = n;
         let mut last_id = "0-0".to_string();
         let mut last_claim = Instant::now();
         while missing > 0 {
+            self.check_lease()?;
             let read = StreamReadOptions::default().block(500).count(1000);
-            let (run, info2) = (self.run.clone(), info.clone());
+            let (run, info2, keys) = (self.run.clone(), info.clone(), self.keys.clone());
             let mut lost = false;
             let reply: Option<StreamReadReply> = self.link.run(
-                |con| con.xread_options(&[RESULTS], &[last_id.as_str()], &read),
+                |con| con.xread_options(&[results_key.as_str()], &[last_id.as_str()], &read),
                 |con| {
                     // After a reconnection: if Redis lost its data, publish everything
                     // still missing again (results already accepted are kept).
-                    let exists: bool = con.exists(RUN_KEY)?;
+                    let exists: bool = con.exists(&keys.info)?;
                     if !exists {
                         lost = true;
-                        publish_run(con, &run)?;
+                        publish_run(con, &keys, &run)?;
                         let again: Vec<&[u8]> = results
                             .iter()
                             .zip(&msgs)
                             .filter(|(r, _)| r.is_none())
                             .map(|(_, m)| m.as_slice())
                             .collect();
-                        publish_batch(con, &info2, &batch.pool, &again)?;
+                        publish_batch(con, &keys, &info2, &batch.pool, &again)?;
                     }
                     Ok(())
                 },
             )?;
             if lost {
                 eprintln!(
-                    "master: Redis lost its data; published generation {} ({}) again: {missing} jobs",
+                    "master: Redis lost its data; published generation {} ({}) of run {} again: {missing} jobs",
                     batch.generation,
-                    batch.phase.label()
+                    batch.phase.label(),
+                    self.run.run_id
                 );
                 last_id = "0-0".into();
             }
@@ -244,7 +495,7 @@ impl RedisEvaluator {
                     field(&entry, "meta").and_then(|b| serde_json::from_slice(&b).ok());
                 let (Some(meta), Some(eps)) = (meta, field(&entry, "episodes")) else {
                     return Err(ClusterError::Protocol {
-                        stream: RESULTS,
+                        stream: results_key.clone(),
                         msg: format!("entry {} lacks its meta or episodes", entry.id),
                     });
                 };
@@ -270,31 +521,35 @@ impl RedisEvaluator {
                     None => {
                         let episodes: Vec<Episode> =
                             serde_json::from_slice(&eps).map_err(|e| ClusterError::Protocol {
-                                stream: RESULTS,
+                                stream: results_key.clone(),
                                 msg: format!("episodes of job {}: {e}", meta.index),
                             })?;
-                        if episodes.len() != batch.jobs[meta.index].episode_seeds.len() {
+                        let want = played[meta.index].episode_seeds.len();
+                        if episodes.len() != want {
                             return Err(ClusterError::Protocol {
-                                stream: RESULTS,
+                                stream: results_key.clone(),
                                 msg: format!(
-                                    "job {} returned {} episodes for {} seeds",
+                                    "job {} returned {} episodes for {want} seeds",
                                     meta.index,
                                     episodes.len(),
-                                    batch.jobs[meta.index].episode_seeds.len()
                                 ),
                             });
                         }
-                        // Until workers report their own start and end times,
-                        // the master's receipt time.
+                        // The worker's own clock; a worker that sent none, the receipt.
                         let now = crate::eval::unix_seconds();
+                        let (start, end) = if meta.end > 0.0 {
+                            (meta.start, meta.end)
+                        } else {
+                            (now, now)
+                        };
                         let time = crate::eval::JobTime {
                             job: meta.index,
                             worker: meta.worker.clone(),
-                            start: now,
-                            end: now,
+                            start,
+                            end,
                         };
                         on_job(&time, &episodes);
-                        out[meta.index] = episodes;
+                        sub[meta.index] = episodes;
                         results[meta.index] = Some((eps, meta.worker));
                         missing -= 1;
                         self.stats.accepted += 1;
@@ -306,19 +561,27 @@ impl RedisEvaluator {
                 self.reclaim(&info, &results, &msgs)?;
             }
         }
+        self.stats.played += n as u64;
         // Done: what is still pending are duplicates of finished jobs.
+        let jobs_key = self.keys.jobs.clone();
         self.link.call(|con| {
-            con.xtrim::<_, ()>(JOBS, StreamMaxlen::Equals(0))?;
+            con.xtrim::<_, ()>(&jobs_key, StreamMaxlen::Equals(0))?;
             let pending: redis::streams::StreamPendingCountReply =
-                con.xpending_count(JOBS, GROUP, "-", "+", 10_000)?;
+                con.xpending_count(&jobs_key, GROUP, "-", "+", 10_000)?;
             let ids: Vec<&str> = pending.ids.iter().map(|p| p.id.as_str()).collect();
             if !ids.is_empty() {
-                con.xack::<_, _, _, ()>(JOBS, GROUP, &ids)?;
+                con.xack::<_, _, _, ()>(&jobs_key, GROUP, &ids)?;
             }
             Ok(())
         })?;
-        if let Some(old) = self.previous_pool.replace(info.pool_key.clone()) {
+        while self.pools.len() > 2 {
+            let old = self.pools.remove(0);
             self.link.call(|con| con.del::<_, ()>(&old))?;
+        }
+        // Each job's episodes back in episode order.
+        let mut out: Vec<Vec<Episode>> = vec![Vec::new(); batch.jobs.len()];
+        for ((i, _), eps) in plan.iter().zip(sub) {
+            out[*i].extend(eps);
         }
         Ok(out)
     }
@@ -332,12 +595,13 @@ impl RedisEvaluator {
         msgs: &[Vec<u8>],
     ) -> Result<(), ClusterError> {
         let idle = self.claim_timeout.as_millis() as usize;
+        let jobs_key = self.keys.jobs.clone();
         let mut start = "0-0".to_string();
         loop {
             let s = start.clone();
             let reply: StreamAutoClaimReply = self.link.call(|con| {
                 con.xautoclaim_options(
-                    JOBS,
+                    &jobs_key,
                     GROUP,
                     "master",
                     idle,
@@ -362,9 +626,9 @@ impl RedisEvaluator {
                     self.link.call(|con| {
                         redis::pipe()
                             .atomic()
-                            .xadd(JOBS, "*", &[("job", payload.as_slice())])
+                            .xadd(&jobs_key, "*", &[("job", payload.as_slice())])
                             .ignore()
-                            .xack(JOBS, GROUP, &[id.as_str()])
+                            .xack(&jobs_key, GROUP, &[id.as_str()])
                             .ignore()
                             .query::<()>(con)
                     })?;
@@ -378,7 +642,7 @@ impl RedisEvaluator {
                     );
                 } else {
                     self.link
-                        .call(|con| con.xack::<_, _, _, ()>(JOBS, GROUP, &[id.as_str()]))?;
+                        .call(|con| con.xack::<_, _, _, ()>(&jobs_key, GROUP, &[id.as_str()]))?;
                 }
             }
             if reply.next_stream_id == "0-0" {
@@ -389,8 +653,22 @@ impl RedisEvaluator {
     }
 }
 
-/// Pending entries of the jobs stream (tests and the bench check that none are left).
+/// Pending entries of every run's jobs stream on this Redis (tests and the bench check
+/// that none are left).
 pub fn pending_jobs(con: &mut Connection) -> Result<usize, RedisError> {
-    let reply: redis::streams::StreamPendingReply = con.xpending(JOBS, GROUP)?;
-    Ok(reply.count())
+    let mut total = 0;
+    for key in run_jobs_streams(con)? {
+        match con.xpending::<_, _, redis::streams::StreamPendingReply>(&key, GROUP) {
+            Ok(reply) => total += reply.count(),
+            Err(e) if e.code() == Some("NOGROUP") => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(total)
+}
+
+/// The jobs streams of every run in the registry.
+pub fn run_jobs_streams(con: &mut Connection) -> Result<Vec<String>, RedisError> {
+    let ids: Vec<String> = con.smembers(RUNS)?;
+    Ok(ids.iter().map(|id| RunKeys::new(id).jobs).collect())
 }

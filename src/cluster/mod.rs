@@ -1,11 +1,15 @@
 //! The deep GA's evaluation across machines, over Redis Streams (`docs/cluster.md`).
 //!
-//! The master ([`master::RedisEvaluator`], an [`Evaluator`](crate::eval::Evaluator))
-//! publishes each batch: its pool of genomes under a key, then one stream entry per job
-//! on [`JOBS`], read by the workers ([`worker::serve`]) through the consumer group
-//! [`GROUP`]. A worker rebuilds the pool's parameters from their seed chains (keeping
-//! its cache between generations, so a new parent costs one mutation), plays the job and
-//! adds its episodes to [`RESULTS`] while acknowledging the job, in one transaction.
+//! Any number of runs share one Redis and one pool of workers. Each master
+//! ([`master::RedisEvaluator`], an [`Evaluator`](crate::eval::Evaluator)) holds a lease
+//! on its run id, registers the run in [`RUNS`] and keeps every key of its run under
+//! `deepga:run:<run id>:` ([`RunKeys`]); it publishes each batch: its pool of genomes
+//! under a key, then one stream entry per job on the run's jobs stream, read by the
+//! workers ([`worker::serve`]) through the consumer group [`GROUP`]. A worker serves
+//! every live run, taking the next job from the runs in turn; it rebuilds the pool's
+//! parameters from their seed chains (keeping a cache per run under one memory budget,
+//! so a new parent costs one mutation), plays the job and adds its episodes to the
+//! run's results stream while acknowledging the job, in one transaction.
 //!
 //! Every job is assigned explicitly and its result is keyed by (session, generation,
 //! phase, job): a result from another batch is dropped, a duplicate must be
@@ -30,16 +34,100 @@ pub mod worker;
 
 /// This build's version: masters and workers of different versions refuse each other.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");
-/// The run being served: [`RunInfo`] as JSON.
-pub const RUN_KEY: &str = "deepga:run";
-/// The batch being played: [`BatchInfo`] as JSON.
-pub const BATCH_KEY: &str = "deepga:batch";
-/// The jobs stream (field `job`: [`JobMsg`] as JSON).
-pub const JOBS: &str = "deepga:jobs";
-/// The results stream (fields `meta`: [`ResultMeta`], `episodes`: the episodes as JSON).
-pub const RESULTS: &str = "deepga:results";
-/// The workers' consumer group on [`JOBS`].
+/// The registry of runs: a set of run ids, each with its keys under
+/// `deepga:run:<run id>:` ([`RunKeys`]). A run is live while its lease exists.
+pub const RUNS: &str = "deepga:runs";
+/// Live worker processes: `deepga:worker:<name>` holds the process's thread count and
+/// expires [`WORKER_TTL`] after its last heartbeat ([`live_threads`]).
+pub const WORKER_PREFIX: &str = "deepga:worker:";
+/// A worker's registration outlives its last heartbeat by this much.
+pub const WORKER_TTL: Duration = Duration::from_secs(10);
+/// A master's lease on its run id expires this long after its last refresh (it
+/// refreshes it every [`LEASE_REFRESH`]): a killed master's run can be resumed after
+/// at most this long, and a second master of a live run is refused.
+pub const LEASE: Duration = Duration::from_secs(6);
+/// How often a master refreshes its lease.
+pub const LEASE_REFRESH: Duration = Duration::from_millis(1000);
+/// The workers' consumer group on every run's jobs stream.
 pub const GROUP: &str = "workers";
+
+/// The keys of one run, all under `deepga:run:<run id>:` (no run ever touches another's).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunKeys {
+    pub run_id: String,
+    /// The run: [`RunInfo`] as JSON.
+    pub info: String,
+    /// The batch being played: [`BatchInfo`] as JSON.
+    pub batch: String,
+    /// The jobs stream (field `job`: [`JobMsg`] as JSON), group [`GROUP`].
+    pub jobs: String,
+    /// The results stream (fields `meta`: [`ResultMeta`], `episodes`: JSON).
+    pub results: String,
+    /// The master's lease: its session id, expiring [`LEASE`] after its last refresh.
+    pub lease: String,
+}
+
+impl RunKeys {
+    pub fn new(run_id: &str) -> Self {
+        let base = format!("deepga:run:{run_id}:");
+        Self {
+            run_id: run_id.to_string(),
+            info: format!("{base}info"),
+            batch: format!("{base}batch"),
+            jobs: format!("{base}jobs"),
+            results: format!("{base}results"),
+            lease: format!("{base}lease"),
+        }
+    }
+
+    /// The key of a batch's pool of genomes.
+    pub fn pool(&self, session: &str, generation: u64, phase: Phase) -> String {
+        format!(
+            "deepga:run:{}:pool:{session}:{generation}:{}",
+            self.run_id,
+            phase.label()
+        )
+    }
+}
+
+/// The live worker threads on the Redis at `url` (the sum of the thread counts live
+/// `deepga worker` processes registered; a process that stopped heartbeating more than
+/// [`WORKER_TTL`] ago is not counted). The password comes from the environment.
+pub fn live_threads(url: &str) -> Result<usize, ClusterError> {
+    let opts = ClusterOptions::from_env(url)?;
+    let mut link = Link::open_quiet(&opts, "deepga")?;
+    link.call(count_threads)
+}
+
+/// [`live_threads`] on a connection.
+pub fn count_threads(con: &mut Connection) -> Result<usize, RedisError> {
+    let pattern = format!("{WORKER_PREFIX}*");
+    let mut keys: Vec<String> = Vec::new();
+    let mut cursor: u64 = 0;
+    loop {
+        let (next, batch): (u64, Vec<String>) = redis::cmd("SCAN")
+            .arg(cursor)
+            .arg("MATCH")
+            .arg(&pattern)
+            .arg("COUNT")
+            .arg(1000)
+            .query(con)?;
+        keys.extend(batch);
+        if next == 0 {
+            break;
+        }
+        cursor = next;
+    }
+    if keys.is_empty() {
+        return Ok(0);
+    }
+    let values: Vec<Option<String>> = redis::cmd("MGET").arg(&keys).query(con)?;
+    Ok(values
+        .into_iter()
+        .flatten()
+        .filter_map(|v| v.trim().parse::<usize>().ok())
+        .sum())
+}
 /// Environment variable holding the Redis password.
 pub const PASSWORD_ENV: &str = "DEEPGA_REDIS_PASSWORD";
 /// Environment variable naming a file holding the Redis password.
@@ -60,6 +148,14 @@ pub enum ClusterError {
     Password(String),
     #[error("{0}")]
     Version(String),
+    #[error("run {run_id} is already live on Redis at {url} (its master holds and refreshes the run's lease): stop that master first, or give this run another folder name")]
+    Live { run_id: String, url: String },
+    #[error("master of run {run_id} lost its lease on Redis at {url} to session {other}: another master took the run over; stop one of them")]
+    LeaseLost {
+        run_id: String,
+        url: String,
+        other: String,
+    },
     #[error("{0}")]
     ConfigHash(String),
     #[error("determinism error: job {job} of generation {generation} ({phase}) gave different results on workers {first} and {second}: run every machine on the same deepga build and CPU type")]
@@ -71,7 +167,7 @@ pub enum ClusterError {
         second: String,
     },
     #[error("malformed message on {stream}: {msg}")]
-    Protocol { stream: &'static str, msg: String },
+    Protocol { stream: String, msg: String },
     #[error("Redis: {0}")]
     Redis(String),
     #[error(transparent)]
@@ -201,7 +297,14 @@ pub struct ResultMeta {
     pub generation: u64,
     pub phase: Phase,
     pub index: usize,
+    /// The worker process's name and thread (`<name>/<thread>`).
     pub worker: String,
+    /// When the worker started and finished the job, seconds since the Unix epoch (its
+    /// clock).
+    #[serde(default)]
+    pub start: f64,
+    #[serde(default)]
+    pub end: f64,
 }
 
 /// A job's result as it travels: the episodes' JSON bytes are compared byte for byte
@@ -372,6 +475,19 @@ impl Link {
         }
     }
 
+    /// Runs `f` once, without retrying: for cleanup that must not wait on a Redis that
+    /// is gone (errors are dropped).
+    pub fn try_once(&mut self, f: impl FnOnce(&mut Connection) -> Result<(), RedisError>) {
+        if self.con.is_none() {
+            self.con = self.connect_once().ok();
+        }
+        if let Some(con) = self.con.as_mut() {
+            if f(con).is_err() {
+                self.con = None;
+            }
+        }
+    }
+
     /// [`Link::run`] with nothing to redo after a reconnection.
     pub fn call<T>(
         &mut self,
@@ -411,10 +527,10 @@ fn client(opts: &ClusterOptions) -> Result<Client, RedisError> {
     }
 }
 
-/// Creates the consumer group (and the stream) unless it exists.
-pub fn ensure_group(con: &mut Connection) -> Result<(), RedisError> {
+/// Creates the consumer group on a jobs stream (and the stream) unless it exists.
+pub fn ensure_group(con: &mut Connection, jobs: &str) -> Result<(), RedisError> {
     use redis::Commands;
-    match con.xgroup_create_mkstream::<_, _, _, ()>(JOBS, GROUP, "0") {
+    match con.xgroup_create_mkstream::<_, _, _, ()>(jobs, GROUP, "0") {
         Ok(()) => Ok(()),
         Err(e) if e.code() == Some("BUSYGROUP") => Ok(()),
         Err(e) => Err(e),

@@ -1,17 +1,41 @@
-//! The worker's side: `deepga worker --redis URL` serves whatever run is on that Redis.
+//! The worker's side: `deepga worker --redis URL` serves every live run on that Redis.
+//!
+//! The process keeps the list of live runs (the registry [`RUNS`], each run's lease and
+//! info), refreshed every [`RUNS_REFRESH`]. Each thread takes its next job from the
+//! runs in turn: a Lua script reads at most one entry from the runs' jobs streams,
+//! starting after the run the thread served last, so every run with jobs gets its share
+//! of every thread (no run starves, whatever the others queue). When no run has a job
+//! the thread blocks on all the streams at once. Parameters come from one
+//! [`BudgetCache`] per process (a map per run under one `--cache-mb` budget).
 use super::{
-    ensure_group, field, get_json, BatchInfo, ClusterError, ClusterOptions, JobMsg, Link,
-    ResultMeta, RunInfo, BATCH_KEY, GROUP, JOBS, RESULTS, RUN_KEY, VERSION,
+    field, get_json, BatchInfo, ClusterError, ClusterOptions, JobMsg, Link,
+    ResultMeta, RunInfo, RunKeys, GROUP, RUNS, VERSION, WORKER_PREFIX, WORKER_TTL,
 };
-use crate::config::Config;
-use crate::eval::{Episode, Worker};
-use crate::genome::{Genome, ParamCache};
+use crate::config::{Config, EnvConfig};
+use crate::eval::score::{protocol_env, Protocol};
+use crate::eval::{unix_seconds, Episode, Phase, Worker};
+use crate::genome::{BudgetCache, Genome};
+use crate::nn::Layout;
 use indicatif::{ProgressBar, ProgressStyle};
-use redis::streams::{StreamId, StreamReadOptions, StreamReadReply};
+use redis::streams::{StreamReadOptions, StreamReadReply};
 use redis::{Commands, Connection, RedisError};
+use std::collections::{BTreeMap, HashMap};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, RwLock};
 use std::time::{Duration, Instant};
+
+/// How often a worker process re-reads the registry of live runs.
+pub const RUNS_REFRESH: Duration = Duration::from_millis(500);
+/// How often a worker process renews its registration (threads) for [`super::live_threads`].
+const REGISTER_EVERY: Duration = Duration::from_secs(2);
+
+/// Default parameter-cache budget per worker thread, in MB. A node with 4 GB per core
+/// runs one thread per core: 2 GB of cached vectors per thread leaves the other half
+/// for each thread's networks (one per live run's config), emulators and the process.
+/// About 60 Large-net vectors (33 MB each) per thread: with 4 live chapter-7 runs
+/// (20 parents and 10 candidates each) a 1-thread worker still keeps every current and
+/// previous pool.
+pub const DEFAULT_CACHE_MB_PER_THREAD: usize = 2048;
 
 /// Options of a worker process.
 #[derive(Debug, Clone)]
@@ -19,7 +43,7 @@ pub struct WorkerOptions {
     pub cluster: ClusterOptions,
     /// Threads, one job each at a time (0 = one per core).
     pub threads: usize,
-    /// Name in the consumer group and in determinism errors (default `host-pid`).
+    /// Name in the consumer groups and in determinism errors (default `host-pid`).
     pub name: Option<String>,
     /// Post zero-frame results without playing (the bench's simulated workers).
     pub simulate: bool,
@@ -27,6 +51,9 @@ pub struct WorkerOptions {
     pub quiet: bool,
     /// Set to stop serving (in-process workers of the bench); `None`: serve forever.
     pub stop: Option<Arc<AtomicBool>>,
+    /// Budget of the parameter cache over every run, in MB (`None`: the default,
+    /// [`DEFAULT_CACHE_MB_PER_THREAD`] per thread).
+    pub cache_mb: Option<usize>,
 }
 
 /// What a worker process has done.
@@ -35,6 +62,8 @@ pub struct Counters {
     pub jobs: AtomicU64,
     pub frames: AtomicU64,
     pub stale: AtomicU64,
+    /// Jobs played per run id.
+    pub per_run: Mutex<BTreeMap<String, u64>>,
 }
 
 fn host_name() -> String {
@@ -43,102 +72,32 @@ fn host_name() -> String {
         .unwrap_or_else(|_| "host".into())
 }
 
-/// Serves runs until stopped (or an error: another version, another config hash).
-pub fn serve(opts: &WorkerOptions) -> Result<Arc<Counters>, ClusterError> {
-    let name = opts
-        .name
-        .clone()
-        .unwrap_or_else(|| format!("{}-{}", host_name(), std::process::id()));
-    let who = format!("worker {name}");
-    let mut link = Link::open(&opts.cluster, &who)?;
-    let counters = Arc::new(Counters::default());
-    let stopped = || {
-        opts.stop
-            .as_ref()
-            .is_some_and(|s| s.load(Ordering::Relaxed))
-    };
-    let mut said_waiting = false;
-    while !stopped() {
-        let run: Option<Result<RunInfo, String>> = link.call(|con| get_json(con, RUN_KEY))?;
-        let run = match run {
-            None => {
-                if !said_waiting && !opts.quiet {
-                    eprintln!(
-                        "{who}: waiting for a run on {}",
-                        super::redacted(&opts.cluster.url)
-                    );
-                    said_waiting = true;
-                }
-                std::thread::sleep(Duration::from_millis(500));
-                continue;
-            }
-            Some(Err(msg)) => {
-                return Err(ClusterError::Protocol {
-                    stream: RUN_KEY,
-                    msg,
-                })
-            }
-            Some(Ok(run)) => run,
-        };
-        check_version(&run.version, &format!("run {}", run.run_id))?;
-        let cfg = Config::from_str_with(&run.config, "the run's config", &[])?;
-        if cfg.hash() != run.config_hash {
-            return Err(ClusterError::ConfigHash(format!(
-                "run {} announces config hash {}, but its config hashes to {} here: run every machine on the same deepga build",
-                run.run_id,
-                run.config_hash,
-                cfg.hash()
-            )));
-        }
-        said_waiting = false;
-        if !opts.quiet {
-            eprintln!(
-                "{who}: serving run {} (session {})",
-                run.run_id, run.session
-            );
-        }
-        serve_run(opts, &name, &run, &cfg, &counters)?;
-    }
-    Ok(counters)
+/// A live run as this process serves it.
+struct LiveRun {
+    info: RunInfo,
+    cfg: Config,
+    keys: RunKeys,
+    layout: Layout,
+    /// The pool being played: its key and parameters.
+    pool: Mutex<(String, Vec<Arc<Vec<f32>>>)>,
 }
 
-fn check_version(theirs: &str, what: &str) -> Result<(), ClusterError> {
-    if theirs != VERSION {
-        return Err(ClusterError::Version(format!(
-            "{what} comes from deepga {theirs}, this worker is deepga {VERSION}: run the same version on every machine"
-        )));
-    }
-    Ok(())
-}
-
-/// The parameters of the pool being played, shared by a process's threads.
-struct Pool {
-    key: String,
-    params: Vec<Arc<Vec<f32>>>,
-    cache: ParamCache,
-}
-
-/// Why a thread stopped serving the run.
-enum Stop {
-    /// A new session or run was published: serve it.
-    Changed,
-    Error(ClusterError),
-}
-
+/// What the threads of a worker process share.
 struct Shared<'a> {
     opts: &'a WorkerOptions,
-    run: &'a RunInfo,
-    pool: Mutex<Pool>,
-    inflight: Mutex<Vec<String>>,
+    runs: RwLock<Vec<Arc<LiveRun>>>,
+    cache: Mutex<BudgetCache>,
+    /// Jobs being played: (jobs stream, entry id, consumer), for the heartbeat.
+    inflight: Mutex<Vec<(String, String, String)>>,
     done: AtomicBool,
-    stop: Mutex<Option<Stop>>,
+    error: Mutex<Option<ClusterError>>,
     counters: &'a Counters,
 }
 
 impl Shared<'_> {
-    fn halt(&self, why: Stop) {
-        if let Ok(mut s) = self.stop.lock() {
-            s.get_or_insert(why);
+    fn fail(&self, e: ClusterError) {
+        if let Ok(mut s) = self.error.lock() {
+            s.get_or_insert(e);
         }
         self.done.store(true, Ordering::Relaxed);
     }
@@ -151,15 +110,22 @@ impl Shared<'_> {
                 .as_ref()
                 .is_some_and(|s| s.load(Ordering::Relaxed))
     }
+
+    fn runs(&self) -> Vec<Arc<LiveRun>> {
+        self.runs.read().map(|r| r.clone()).unwrap_or_default()
+    }
 }
 
-fn serve_run(
-    opts: &WorkerOptions,
-    name: &str,
-    run: &RunInfo,
-    cfg: &Config,
-    counters: &Counters,
-) -> Result<(), ClusterError> {
+/// Serves every live run until stopped (or an error: another version, another config
+/// hash).
+pub fn serve(opts: &WorkerOptions) -> Result<Arc<Counters>, ClusterError> {
+    let name = opts
+        .name
+        .clone()
+        .unwrap_or_else(|| format!("{}-{}", host_name(), std::process::id()));
+    let who = format!("worker {name}");
+    let mut link = Link::open(&opts.cluster, &who)?;
+    let counters = Arc::new(Counters::default());
     let threads = if opts.threads == 0 {
         std::thread::available_parallelism()
             .map(|n| n.get())
@@ -167,23 +133,17 @@ fn serve_run(
     } else {
         opts.threads
     };
-    let mut workers = Vec::with_capacity(threads);
-    for _ in 0..threads {
-        workers.push(Worker::new(&cfg.env, &cfg.net, cfg.ga.lockstep)?);
-    }
-    let layout = workers[0].net.layout().clone();
+    let budget_mb = opts
+        .cache_mb
+        .unwrap_or(DEFAULT_CACHE_MB_PER_THREAD * threads);
     let shared = Shared {
         opts,
-        run,
-        pool: Mutex::new(Pool {
-            key: String::new(),
-            params: Vec::new(),
-            cache: ParamCache::new(layout),
-        }),
+        runs: RwLock::new(Vec::new()),
+        cache: Mutex::new(BudgetCache::new(budget_mb << 20)),
         inflight: Mutex::new(Vec::new()),
         done: AtomicBool::new(false),
-        stop: Mutex::new(None),
-        counters,
+        error: Mutex::new(None),
+        counters: &counters,
     };
     let status = (!opts.quiet).then(|| {
         let b = ProgressBar::new_spinner();
@@ -193,41 +153,193 @@ fn serve_run(
         );
         b
     });
+    let register_key = format!("{WORKER_PREFIX}{name}");
     std::thread::scope(|s| {
-        for (t, w) in workers.iter_mut().enumerate() {
+        for t in 0..threads {
             let shared = &shared;
-            let consumer = format!("{name}-{t}");
+            let consumer = format!("{name}/{t}");
             s.spawn(move || {
                 tch::set_num_threads(1);
-                if let Err(e) = thread_loop(shared, w, &consumer) {
-                    shared.halt(Stop::Error(e));
+                if let Err(e) = thread_loop(shared, t, &consumer) {
+                    shared.fail(e);
                 }
             });
         }
-        let shared = &shared;
-        s.spawn(move || heartbeat_loop(shared, name));
+        let sh = &shared;
+        let n = &name;
+        s.spawn(move || heartbeat_loop(sh, n));
         let start = Instant::now();
+        let mut last_runs: Option<Instant> = None;
+        let mut last_register: Option<Instant> = None;
+        let mut said_waiting = false;
         while !shared.halted() {
-            std::thread::sleep(Duration::from_millis(250));
+            if last_register.is_none_or(|t| t.elapsed() >= REGISTER_EVERY) {
+                last_register = Some(Instant::now());
+                let r = link.call(|con| {
+                    con.pset_ex::<_, _, ()>(
+                        &register_key,
+                        threads,
+                        WORKER_TTL.as_millis() as u64,
+                    )
+                });
+                if let Err(e) = r {
+                    shared.fail(e);
+                    break;
+                }
+            }
+            if last_runs.is_none_or(|t| t.elapsed() >= RUNS_REFRESH) {
+                last_runs = Some(Instant::now());
+                match refresh_runs(&shared, &mut link) {
+                    Ok(live) => {
+                        if live.is_empty() && !said_waiting && !opts.quiet {
+                            eprintln!(
+                                "{who}: waiting for a run on {}",
+                                super::redacted(&opts.cluster.url)
+                            );
+                            said_waiting = true;
+                        }
+                        for r in &live {
+                            if !opts.quiet {
+                                eprintln!(
+                                    "{who}: serving run {} (session {})",
+                                    r.info.run_id, r.info.session
+                                );
+                            }
+                            said_waiting = false;
+                        }
+                    }
+                    Err(e) => {
+                        shared.fail(e);
+                        break;
+                    }
+                }
+            }
+            std::thread::sleep(Duration::from_millis(100));
             if let Some(b) = &status {
                 let frames = counters.frames.load(Ordering::Relaxed);
+                let per_run = counters
+                    .per_run
+                    .lock()
+                    .map(|m| {
+                        m.iter()
+                            .map(|(id, n)| format!("{id} {n}"))
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    })
+                    .unwrap_or_default();
                 b.set_message(format!(
-                    "worker {name} | run {} | {} jobs | {:.0} frames/s",
-                    run.run_id,
-                    counters.jobs.load(Ordering::Relaxed),
+                    "worker {name} | {} live runs | jobs per run: {per_run} | {:.0} frames/s",
+                    shared.runs().len(),
                     frames as f64 / start.elapsed().as_secs_f64().max(1e-9)
                 ));
                 b.tick();
             }
         }
+        shared.done.store(true, Ordering::Relaxed);
     });
+    link.try_once(|con| con.del::<_, ()>(&register_key));
     if let Some(b) = status {
         b.finish_and_clear();
     }
-    match shared.stop.into_inner().ok().flatten() {
-        Some(Stop::Error(e)) => Err(e),
-        _ => Ok(()),
+    match shared.error.into_inner().ok().flatten() {
+        Some(e) => Err(e),
+        None => Ok(counters),
     }
+}
+
+fn check_version(theirs: &str, what: &str) -> Result<(), ClusterError> {
+    if theirs != VERSION {
+        return Err(ClusterError::Version(format!(
+            "{what} comes from deepga {theirs}, this worker is deepga {VERSION}: run the same version on every machine"
+        )));
+    }
+    Ok(())
+}
+
+/// A run's info checked against this build: its version and its config hash.
+fn live_run(info: RunInfo) -> Result<LiveRun, ClusterError> {
+    check_version(&info.version, &format!("run {}", info.run_id))?;
+    let cfg = Config::from_str_with(&info.config, "the run's config", &[])?;
+    if cfg.hash() != info.config_hash {
+        return Err(ClusterError::ConfigHash(format!(
+            "run {} announces config hash {}, but its config hashes to {} here: run every machine on the same deepga build",
+            info.run_id,
+            info.config_hash,
+            cfg.hash()
+        )));
+    }
+    let env = crate::eval::make_env(&cfg.env)?;
+    let io = crate::eval::io_shape(env.as_ref());
+    drop(env);
+    let layout = crate::nn::layout(&cfg.net, io);
+    Ok(LiveRun {
+        keys: RunKeys::new(&info.run_id),
+        info,
+        cfg,
+        layout,
+        pool: Mutex::new((String::new(), Vec::new())),
+    })
+}
+
+/// Reads the registry: the runs whose lease is held, in run-id order; keeps the state
+/// of runs whose session is unchanged; drops the cache of runs that are gone. Returns
+/// the runs that are new to this process.
+fn refresh_runs(shared: &Shared, link: &mut Link) -> Result<Vec<Arc<LiveRun>>, ClusterError> {
+    let mut ids: Vec<String> = link.call(|con| con.smembers(RUNS))?;
+    ids.sort();
+    if ids.is_empty() {
+        if let Ok(mut r) = shared.runs.write() {
+            r.clear();
+        }
+        return Ok(Vec::new());
+    }
+    let infos: Vec<(String, bool, Option<Vec<u8>>)> = link.call(|con| {
+        let mut p = redis::pipe();
+        for id in &ids {
+            let k = RunKeys::new(id);
+            p.exists(&k.lease).get(&k.info);
+        }
+        let flat: Vec<redis::Value> = p.query(con)?;
+        let mut out = Vec::new();
+        for (id, pair) in ids.iter().zip(flat.chunks(2)) {
+            let live: bool = redis::from_redis_value(pair[0].clone()).unwrap_or(false);
+            let info: Option<Vec<u8>> = redis::from_redis_value(pair[1].clone()).unwrap_or(None);
+            out.push((id.clone(), live, info));
+        }
+        Ok(out)
+    })?;
+    let old = shared.runs();
+    let mut now = Vec::new();
+    let mut fresh = Vec::new();
+    for (id, live, info) in infos {
+        let (true, Some(bytes)) = (live, info) else {
+            continue;
+        };
+        let info: RunInfo = serde_json::from_slice(&bytes).map_err(|e| ClusterError::Protocol {
+            stream: RunKeys::new(&id).info,
+            msg: e.to_string(),
+        })?;
+        match old.iter().find(|r| r.info == info) {
+            Some(r) => now.push(r.clone()),
+            None => {
+                let r = Arc::new(live_run(info)?);
+                fresh.push(r.clone());
+                now.push(r);
+            }
+        }
+    }
+    let hashes: Vec<String> = now.iter().map(|r| r.info.config_hash.clone()).collect();
+    if let Ok(mut c) = shared.cache.lock() {
+        for ns in c.namespaces() {
+            if !hashes.contains(&ns) {
+                c.forget(&ns);
+            }
+        }
+    }
+    if let Ok(mut r) = shared.runs.write() {
+        *r = now;
+    }
+    Ok(fresh)
 }
 
 /// Keeps this process's jobs from being reclaimed while they are played: four times per
@@ -237,223 +349,344 @@ fn serve_run(
 fn heartbeat_loop(shared: &Shared, name: &str) {
     const SCRIPT: &str = r#"
 local n = 0
-for i = 2, #ARGV, 2 do
-  local p = redis.call('XPENDING', KEYS[1], ARGV[1], ARGV[i], ARGV[i], 1)
-  if p[1] and p[1][2] == ARGV[i + 1] then
-    redis.call('XCLAIM', KEYS[1], ARGV[1], ARGV[i + 1], 0, ARGV[i], 'JUSTID')
+for i = 1, #KEYS do
+  local id, consumer = ARGV[2 * i], ARGV[2 * i + 1]
+  local p = redis.call('XPENDING', KEYS[i], ARGV[1], id, id, 1)
+  if p[1] and p[1][2] == consumer then
+    redis.call('XCLAIM', KEYS[i], ARGV[1], consumer, 0, id, 'JUSTID')
     n = n + 1
   end
 end
 return n
 "#;
     let script = redis::Script::new(SCRIPT);
-    let every = Duration::from_millis((shared.run.claim_timeout_ms / 4).max(50));
     let Ok(mut link) = Link::open_quiet(&shared.opts.cluster, &format!("worker {name}")) else {
         return;
     };
     let mut last = Instant::now();
     while !shared.halted() {
         std::thread::sleep(Duration::from_millis(50));
-        if last.elapsed() < every {
+        // The shortest claim timeout of the live runs.
+        let timeout = shared
+            .runs()
+            .iter()
+            .map(|r| r.info.claim_timeout_ms)
+            .min()
+            .unwrap_or(60_000);
+        if last.elapsed() < Duration::from_millis((timeout / 4).max(50)) {
             continue;
         }
         last = Instant::now();
-        let ids: Vec<String> = shared
+        let jobs: Vec<(String, String, String)> = shared
             .inflight
             .lock()
             .map(|v| v.clone())
             .unwrap_or_default();
-        if ids.is_empty() {
+        if jobs.is_empty() {
             continue;
         }
         let _ = link.call(|con| {
-            let mut inv = script.key(JOBS);
+            let mut inv = script.prepare_invoke();
             inv.arg(GROUP);
-            for entry in &ids {
-                // "id consumer" pairs.
-                let (id, consumer) = entry.split_once(' ').unwrap_or((entry, ""));
-                inv.arg(id).arg(consumer);
+            for (key, id, consumer) in &jobs {
+                inv.key(key).arg(id).arg(consumer);
             }
             inv.invoke::<i64>(con)
         });
     }
 }
 
-/// Reads the next entry for `consumer`: its own pending entries first (left by a thread
-/// that stopped for a new session), then new ones.
-fn next_entry(
+/// Reads at most one new entry for `consumer` from the streams `KEYS`, trying them in
+/// order from the first: the fair pick across runs (the caller rotates the order).
+const PICK_SCRIPT: &str = r#"
+for i = 1, #KEYS do
+  local ok, r = pcall(redis.call, 'XREADGROUP', 'GROUP', ARGV[1], ARGV[2], 'COUNT', 1, 'STREAMS', KEYS[i], '>')
+  if ok and r and r[1] then
+    local e = r[1][2][1]
+    if e then
+      return {KEYS[i], e[1], e[2]}
+    end
+  end
+end
+return false
+"#;
+
+/// An entry taken from a run's jobs stream: the stream, the entry's id, its `job` field.
+type Taken = (String, String, Option<Vec<u8>>);
+
+/// The next entries for `consumer`: one from the first of `streams` that has one (in
+/// the given order), else whatever arrives on any of them within a second.
+fn next_entries(
     link: &mut Link,
+    script: &redis::Script,
     consumer: &str,
-    own_first: &mut bool,
-) -> Result<Option<StreamId>, ClusterError> {
-    let id = if *own_first { "0" } else { ">" };
+    streams: &[String],
+) -> Result<Vec<Taken>, ClusterError> {
+    let picked: Option<(String, String, Vec<redis::Value>)> = link.call(|con| {
+        let mut inv = script.prepare_invoke();
+        for s in streams {
+            inv.key(s);
+        }
+        inv.arg(GROUP).arg(consumer);
+        inv.invoke(con)
+    })?;
+    if let Some((stream, id, fields)) = picked {
+        let mut job = None;
+        for pair in fields.chunks(2) {
+            if let [k, v] = pair {
+                if redis::from_redis_value::<String>(k.clone()).is_ok_and(|k| k == "job") {
+                    job = redis::from_redis_value::<Vec<u8>>(v.clone()).ok();
+                }
+            }
+        }
+        return Ok(vec![(stream, id, job)]);
+    }
     let opts = StreamReadOptions::default()
         .group(GROUP, consumer)
         .block(1000)
         .count(1);
-    let reply: Option<StreamReadReply> = link.run(
-        |con| match con.xread_options(&[JOBS], &[id], &opts) {
-            // The stream was deleted (a new session) or lost (Redis restarted).
+    let ids: Vec<&str> = streams.iter().map(|_| ">").collect();
+    let reply: Option<StreamReadReply> = link.call(|con| {
+        match con.xread_options(streams, &ids, &opts) {
+            // A run finished (its stream is gone) or Redis lost its data: the registry
+            // is re-read within RUNS_REFRESH.
             Err(e) if matches!(e.code(), Some("NOGROUP") | Some("UNBLOCKED")) => {
-                ensure_group(con).map(|()| None)
+                std::thread::sleep(Duration::from_millis(100));
+                Ok(None)
             }
             other => other,
-        },
-        ensure_group,
-    )?;
-    let entry = reply
+        }
+    })?;
+    Ok(reply
         .into_iter()
         .flat_map(|r| r.keys)
-        .flat_map(|k| k.ids)
-        .next();
-    if *own_first && entry.as_ref().is_none_or(|e| e.map.is_empty()) {
-        *own_first = false;
-    }
-    Ok(entry)
-}
-
-fn ack(con: &mut Connection, id: &str) -> Result<(), RedisError> {
-    con.xack::<_, _, _, ()>(JOBS, GROUP, &[id])
-}
-
-fn thread_loop(shared: &Shared, worker: &mut Worker, consumer: &str) -> Result<(), ClusterError> {
-    let run = shared.run;
-    let mut link = Link::open_quiet(&shared.opts.cluster, &format!("worker {consumer}"))?;
-    let mut own_first = true;
-    while !shared.halted() {
-        let Some(entry) = next_entry(&mut link, consumer, &mut own_first)? else {
-            continue;
-        };
-        let id = entry.id.clone();
-        let msg: JobMsg = match field(&entry, "job").map(|b| serde_json::from_slice(&b)) {
-            Some(Ok(m)) => m,
-            // An entry trimmed away while pending (its batch is over), or garbage.
-            _ => {
-                link.call(|con| ack(con, &id))?;
-                continue;
-            }
-        };
-        check_version(
-            &msg.version,
-            &format!("job {} of generation {}", msg.index, msg.generation),
-        )?;
-        if msg.session != run.session {
-            let now: Option<Result<RunInfo, String>> = link.call(|con| get_json(con, RUN_KEY))?;
-            if now
-                .and_then(Result::ok)
-                .is_some_and(|r| r.session == msg.session)
-            {
-                shared.halt(Stop::Changed);
-                return Ok(());
-            }
-            // A job of a dead master's session.
-            shared.counters.stale.fetch_add(1, Ordering::Relaxed);
-            link.call(|con| ack(con, &id))?;
-            continue;
-        }
-        if msg.config_hash != run.config_hash {
-            return Err(ClusterError::ConfigHash(format!(
-                "job {} of generation {} carries config hash {}, but run {} has config hash {}: refusing it",
-                msg.index, msg.generation, msg.config_hash, run.run_id, run.config_hash
-            )));
-        }
-        let current: Option<Result<BatchInfo, String>> =
-            link.call(|con| get_json(con, BATCH_KEY))?;
-        let current = current.and_then(Result::ok);
-        if !current.is_some_and(|b| {
-            b.session == msg.session && b.generation == msg.generation && b.phase == msg.phase
-        }) {
-            shared.counters.stale.fetch_add(1, Ordering::Relaxed);
-            link.call(|con| ack(con, &id))?;
-            continue;
-        }
-        // Heartbeats from here on: building a late joiner's pool can take a while.
-        let key = format!("{id} {consumer}");
-        if let Ok(mut v) = shared.inflight.lock() {
-            v.push(key.clone());
-        }
-        let Some(params) = pool_params(shared, &mut link, &msg)? else {
-            if let Ok(mut v) = shared.inflight.lock() {
-                v.retain(|k| *k != key);
-            }
-            link.call(|con| ack(con, &id))?;
-            continue;
-        };
-        let episodes = if shared.opts.simulate {
-            msg.job
-                .episode_seeds
-                .iter()
-                .map(|_| Episode {
-                    ret: 0.0,
-                    frames: 0,
-                    steps: 0,
-                })
-                .collect()
-        } else {
-            worker.run(&msg.job, &params, msg.sigma)?
-        };
-        if let Ok(mut v) = shared.inflight.lock() {
-            v.retain(|k| *k != key);
-        }
-        let meta = serde_json::to_vec(&ResultMeta {
-            session: msg.session.clone(),
-            generation: msg.generation,
-            phase: msg.phase,
-            index: msg.index,
-            worker: consumer.to_string(),
+        .flat_map(|k| {
+            let key = k.key;
+            k.ids
+                .into_iter()
+                .map(move |e| (key.clone(), e.id.clone(), field(&e, "job")))
         })
-        .unwrap_or_default();
-        let eps = super::encode_episodes(&episodes);
-        link.call(|con| {
-            redis::pipe()
-                .atomic()
-                .xadd(
-                    RESULTS,
-                    "*",
-                    &[("meta", meta.as_slice()), ("episodes", eps.as_slice())],
-                )
-                .ignore()
-                .xack(JOBS, GROUP, &[id.as_str()])
-                .ignore()
-                .query::<()>(con)
-        })?;
-        let c = shared.counters;
-        c.jobs.fetch_add(1, Ordering::Relaxed);
-        c.frames
-            .fetch_add(episodes.iter().map(|e| e.frames).sum(), Ordering::Relaxed);
+        .collect())
+}
+
+fn ack(con: &mut Connection, stream: &str, id: &str) -> Result<(), RedisError> {
+    con.xack::<_, _, _, ()>(stream, GROUP, &[id])
+}
+
+/// The environment a job of `phase` plays on: the run's, or for the final evaluation
+/// the thesis protocol's (as `score::evaluate` plays it).
+fn job_env(cfg: &Config, phase: Phase) -> EnvConfig {
+    match phase {
+        Phase::Final => protocol_env(&cfg.env, Protocol::Thesis).0,
+        _ => cfg.env.clone(),
+    }
+}
+
+fn thread_loop(shared: &Shared, thread: usize, consumer: &str) -> Result<(), ClusterError> {
+    let mut link = Link::open_quiet(&shared.opts.cluster, &format!("worker {consumer}"))?;
+    let script = redis::Script::new(PICK_SCRIPT);
+    // This thread's networks, one per (config hash, final phase).
+    let mut nets: HashMap<(String, bool), Worker> = HashMap::new();
+    let mut cursor = thread;
+    while !shared.halted() {
+        let runs = shared.runs();
+        if runs.is_empty() {
+            std::thread::sleep(Duration::from_millis(100));
+            continue;
+        }
+        nets.retain(|(h, _), _| runs.iter().any(|r| r.info.config_hash == *h));
+        let r = runs.len();
+        let order: Vec<String> = (0..r)
+            .map(|i| runs[(cursor + i) % r].keys.jobs.clone())
+            .collect();
+        let entries = next_entries(&mut link, &script, consumer, &order)?;
+        for (stream, id, job) in entries {
+            let Some(pos) = runs.iter().position(|r| r.keys.jobs == stream) else {
+                continue;
+            };
+            cursor = pos + 1;
+            play_entry(
+                shared,
+                &mut link,
+                &mut nets,
+                &runs[pos],
+                consumer,
+                &stream,
+                &id,
+                job,
+            )?;
+        }
     }
     Ok(())
 }
 
-/// The pool's parameters for a job, fetched and built once per pool; `None` when the
-/// pool is gone (its batch is over).
+#[allow(clippy::too_many_arguments)]
+fn play_entry(
+    shared: &Shared,
+    link: &mut Link,
+    nets: &mut HashMap<(String, bool), Worker>,
+    run: &Arc<LiveRun>,
+    consumer: &str,
+    stream: &str,
+    id: &str,
+    job: Option<Vec<u8>>,
+) -> Result<(), ClusterError> {
+    let msg: JobMsg = match job.map(|b| serde_json::from_slice(&b)) {
+        Some(Ok(m)) => m,
+        // An entry trimmed away while pending (its batch is over), or garbage.
+        _ => return link.call(|con| ack(con, stream, id)),
+    };
+    check_version(
+        &msg.version,
+        &format!("job {} of generation {}", msg.index, msg.generation),
+    )?;
+    let mut run = run.clone();
+    if msg.session != run.info.session {
+        // A new session of the run (resumed) that the registry has not shown yet, or a
+        // job of a dead master's session.
+        let now: Option<Result<RunInfo, String>> =
+            link.call(|con| get_json(con, &run.keys.info))?;
+        match now.and_then(Result::ok) {
+            Some(info) if info.session == msg.session => {
+                let fresh = Arc::new(live_run(info)?);
+                if let Ok(mut rs) = shared.runs.write() {
+                    for r in rs.iter_mut() {
+                        if r.keys.run_id == fresh.keys.run_id {
+                            *r = fresh.clone();
+                        }
+                    }
+                }
+                run = fresh;
+            }
+            _ => {
+                shared.counters.stale.fetch_add(1, Ordering::Relaxed);
+                return link.call(|con| ack(con, stream, id));
+            }
+        }
+    }
+    if msg.config_hash != run.info.config_hash {
+        return Err(ClusterError::ConfigHash(format!(
+            "job {} of generation {} carries config hash {}, but run {} has config hash {}: refusing it",
+            msg.index, msg.generation, msg.config_hash, run.info.run_id, run.info.config_hash
+        )));
+    }
+    let current: Option<Result<BatchInfo, String>> =
+        link.call(|con| get_json(con, &run.keys.batch))?;
+    let current = current.and_then(Result::ok);
+    if !current.is_some_and(|b| {
+        b.session == msg.session && b.generation == msg.generation && b.phase == msg.phase
+    }) {
+        shared.counters.stale.fetch_add(1, Ordering::Relaxed);
+        return link.call(|con| ack(con, stream, id));
+    }
+    // Heartbeats from here on: building a late joiner's pool can take a while.
+    let key = (stream.to_string(), id.to_string(), consumer.to_string());
+    if let Ok(mut v) = shared.inflight.lock() {
+        v.push(key.clone());
+    }
+    let unmark = || {
+        if let Ok(mut v) = shared.inflight.lock() {
+            v.retain(|k| *k != key);
+        }
+    };
+    let Some(params) = pool_params(shared, &run, link, &msg)? else {
+        unmark();
+        return link.call(|con| ack(con, stream, id));
+    };
+    let start = unix_seconds();
+    let episodes = if shared.opts.simulate {
+        msg.job
+            .episode_seeds
+            .iter()
+            .map(|_| Episode {
+                ret: 0.0,
+                frames: 0,
+                steps: 0,
+            })
+            .collect()
+    } else {
+        let final_phase = msg.phase == Phase::Final;
+        let slot = (run.info.config_hash.clone(), final_phase);
+        if !nets.contains_key(&slot) {
+            let env = job_env(&run.cfg, msg.phase);
+            let w = Worker::new(&env, &run.cfg.net, run.cfg.ga.lockstep)?;
+            nets.insert(slot.clone(), w);
+        }
+        let w = nets.get_mut(&slot).expect("inserted above");
+        w.run(&msg.job, &params, msg.sigma)?
+    };
+    let end = unix_seconds();
+    unmark();
+    let meta = serde_json::to_vec(&ResultMeta {
+        session: msg.session.clone(),
+        generation: msg.generation,
+        phase: msg.phase,
+        index: msg.index,
+        worker: consumer.to_string(),
+        start,
+        end,
+    })
+    .unwrap_or_default();
+    let eps = super::encode_episodes(&episodes);
+    let results = run.keys.results.clone();
+    link.call(|con| {
+        redis::pipe()
+            .atomic()
+            .xadd(
+                &results,
+                "*",
+                &[("meta", meta.as_slice()), ("episodes", eps.as_slice())],
+            )
+            .ignore()
+            .xack(stream, GROUP, &[id])
+            .ignore()
+            .query::<()>(con)
+    })?;
+    let c = shared.counters;
+    c.jobs.fetch_add(1, Ordering::Relaxed);
+    c.frames
+        .fetch_add(episodes.iter().map(|e| e.frames).sum(), Ordering::Relaxed);
+    if let Ok(mut m) = c.per_run.lock() {
+        *m.entry(run.info.run_id.clone()).or_default() += 1;
+    }
+    Ok(())
+}
+
+/// The pool's parameters for a job, fetched and built once per pool and run; `None`
+/// when the pool is gone (its batch is over).
 fn pool_params(
     shared: &Shared,
+    run: &LiveRun,
     link: &mut Link,
     msg: &JobMsg,
 ) -> Result<Option<Vec<Arc<Vec<f32>>>>, ClusterError> {
-    let mut pool = shared
+    let mut pool = run
         .pool
         .lock()
         .map_err(|_| ClusterError::Redis("a worker thread panicked".into()))?;
-    if pool.key != msg.pool_key {
+    if pool.0 != msg.pool_key {
         let genomes: Option<Result<Vec<Genome>, String>> =
             link.call(|con| get_json(con, &msg.pool_key))?;
         let genomes = match genomes {
             None => return Ok(None),
             Some(Err(e)) => {
                 return Err(ClusterError::Protocol {
-                    stream: JOBS,
+                    stream: msg.pool_key.clone(),
                     msg: format!("pool {}: {e}", msg.pool_key),
                 })
             }
             Some(Ok(g)) => g,
         };
-        pool.params = pool
+        // Release the previous pool's vectors before building the next (the cache
+        // keeps what its budget allows).
+        pool.1 = Vec::new();
+        let params = shared
             .cache
-            .prepare(&genomes, msg.sigma)
+            .lock()
+            .map_err(|_| ClusterError::Redis("a worker thread panicked".into()))?
+            .prepare(&run.info.config_hash, &run.layout, &genomes, msg.sigma)
             .map_err(crate::eval::EvalError::from)?;
-        pool.key = msg.pool_key.clone();
+        *pool = (msg.pool_key.clone(), params);
     }
-    Ok(Some(pool.params.clone()))
+    Ok(Some(pool.1.clone()))
 }

@@ -43,6 +43,9 @@ pub enum Phase {
     Train,
     /// The elite candidates' validation episodes (recipes over the candidates).
     Validate,
+    /// The finished run's final evaluation of its elite (on a cluster: one job per
+    /// episode, played under the thesis protocol; locally by `score::evaluate`).
+    Final,
 }
 
 impl Phase {
@@ -50,6 +53,7 @@ impl Phase {
         match self {
             Phase::Train => "train",
             Phase::Validate => "validate",
+            Phase::Final => "final",
         }
     }
 }
@@ -136,6 +140,32 @@ pub trait Evaluator {
     fn io(&self) -> IoShape;
     /// A short description for the run's header line (threads, workers).
     fn describe(&self) -> String;
+    /// Whether this evaluator also plays the final evaluation, as a [`Phase::Final`]
+    /// batch of one-episode jobs (a cluster); otherwise the run plays it on this machine.
+    fn plays_final(&self) -> bool {
+        false
+    }
+}
+
+/// How a batch's jobs are split to a pool `width` threads wide: when the threads
+/// outnumber the jobs, each job's episodes go out as up to `width / jobs` jobs of
+/// nearly equal runs (one episode per job at the limit), in episode order. Returns
+/// `(job, episodes)` per played job, in order; with `width <= jobs` every job whole.
+/// A job's episodes give the same bits however they are grouped (lockstep play equals
+/// one-at-a-time play), so the split never changes a run.
+pub fn split_jobs(jobs: &[Job], width: usize) -> Vec<(usize, std::ops::Range<usize>)> {
+    let n = jobs.len();
+    let parts = if n > 0 && width > n { width / n } else { 1 };
+    let mut out = Vec::with_capacity(n * parts);
+    for (i, job) in jobs.iter().enumerate() {
+        let len = job.episode_seeds.len();
+        if len == 0 || parts <= 1 {
+            out.push((i, 0..len));
+        } else {
+            out.extend(lockstep_chunks(len, len, parts).into_iter().map(|r| (i, r)));
+        }
+    }
+    out
 }
 
 /// Splits `len` episodes into the fewest runs of at most `lockstep` that number at least

@@ -44,7 +44,8 @@ pub struct EvalReport {
 }
 
 impl EvalReport {
-    fn new(
+    /// The report of `eps`, the episodes of `seeds` played in order.
+    pub fn new(
         label: &str,
         elite: &EliteFile,
         arch: String,
@@ -177,6 +178,19 @@ pub fn evaluate(
     label: &str,
     opts: &EvalOptions,
 ) -> Result<EvalReport, EvalError> {
+    evaluate_timed(elite, params, label, opts, &|_, _| {})
+}
+
+/// [`evaluate`], calling `on_share` once per worker thread's share of the episodes (its
+/// `job` the share's index, its worker `local/<index>`): the final evaluation's rows of
+/// `jobs.csv`.
+pub fn evaluate_timed(
+    elite: &EliteFile,
+    params: &[f32],
+    label: &str,
+    opts: &EvalOptions,
+    on_share: crate::eval::OnJob,
+) -> Result<EvalReport, EvalError> {
     opts.check()?;
     tch::set_num_threads(1);
     let (env, cap) = protocol_env(&elite.env, opts.protocol);
@@ -200,8 +214,20 @@ pub fn evaluate(
     // counter; results are put back in episode order.
     let next = std::sync::atomic::AtomicUsize::new(0);
     let n = workers.len();
-    let mut played: Vec<(usize, Episode)> = parallel_map(&mut workers, n, |w, _| {
-        w.play_shared(&seeds, cap, &next, bar.as_ref())
+    let mut played: Vec<(usize, Episode)> = parallel_map(&mut workers, n, |w, i| {
+        let start = crate::eval::unix_seconds();
+        let share = w.play_shared(&seeds, cap, &next, bar.as_ref())?;
+        let time = crate::eval::JobTime {
+            job: i,
+            worker: format!("local/{i}"),
+            start,
+            end: crate::eval::unix_seconds(),
+        };
+        let eps: Vec<Episode> = share.iter().map(|&(_, e)| e).collect();
+        if !eps.is_empty() {
+            on_share(&time, &eps);
+        }
+        Ok(share)
     })?
     .into_iter()
     .flatten()

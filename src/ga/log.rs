@@ -16,6 +16,22 @@ pub const ELITE_FILE: &str = "elite.json";
 pub const ELITES_DIR: &str = "elites";
 /// The final elite's evaluation.
 pub const EVAL_FILE: &str = "eval.json";
+/// One row per job of every batch, local or cluster ([`JOBS_COLUMNS`]): when and by
+/// whom it was played (`deepga cluster-plan` replays these).
+pub const JOBS_CSV: &str = "jobs.csv";
+/// The columns of [`JOBS_CSV`]: phase `train`, `validate` or `final`; `job` the job's
+/// index in its batch as played (after any split); `frames` the frames of its episodes;
+/// `start` and `end` Unix seconds with 6 decimals on the player's clock.
+pub const JOBS_COLUMNS: [&str; 8] = [
+    "generation",
+    "phase",
+    "job",
+    "episodes",
+    "frames",
+    "worker",
+    "start",
+    "end",
+];
 /// The log column of cumulative frames.
 pub const COL_FRAMES: &str = "frames";
 /// The log column of the elite's validation mean.

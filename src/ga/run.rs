@@ -7,15 +7,19 @@
 //! rows of generations the checkpoint does not cover. A folder killed before its first
 //! checkpoint (its `config.toml` written, no `checkpoint.json`) resumes at generation 0.
 use super::log::{
-    elite_file_name, CHECKPOINT_FILE, CONFIG_FILE, ELITES_DIR, ELITE_FILE, EVAL_FILE, LOG_CSV,
-    LOG_JSONL,
+    elite_file_name, CHECKPOINT_FILE, CONFIG_FILE, ELITES_DIR, ELITE_FILE, EVAL_FILE, JOBS_COLUMNS,
+    JOBS_CSV, LOG_CSV, LOG_JSONL,
 };
 use super::{stop_requested, Ga, GaError, GaState, GenerationLog, LOG_COLUMNS};
 use crate::cluster::master::RedisEvaluator;
 use crate::cluster::{ClusterError, ClusterOptions};
 use crate::config::{Config, ConfigError};
-use crate::eval::score::{evaluate, EvalOptions, Protocol, DEFAULT_EVAL_SEED};
-use crate::eval::{EvalError, Evaluator, LocalEvaluator};
+use crate::eval::score::{
+    episode_seeds, evaluate_timed, protocol_env, EvalOptions, EvalReport, Protocol,
+    DEFAULT_EVAL_SEED,
+};
+use crate::eval::{Batch, Episode, EvalError, Evaluator, Job, JobTime, LocalEvaluator, Phase};
+use crate::genome::Recipe;
 use crate::genome::elite::{EliteError, EliteFile, ELITE_FORMAT, ELITE_VERSION};
 use crate::genome::param_hash;
 use crate::nn::IoShape;
@@ -23,7 +27,9 @@ use crate::output::{
     append_line, create_new_dir, read_text, remove_stale_temps, timestamp, write_atomic, FileError,
 };
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
+use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::{mpsc, Mutex};
 
 /// Errors of a training run; each displays as one line naming the file and the fix.
 #[derive(Debug, thiserror::Error)]
@@ -139,6 +145,7 @@ fn start_logs(dir: &Path) -> Result<(), RunError> {
         format!("{}\n", LOG_COLUMNS.join(",")).as_bytes(),
     )?;
     write_atomic(&dir.join(LOG_JSONL), b"")?;
+    write_atomic(&dir.join(JOBS_CSV), jobs_header().as_bytes())?;
     let elites = dir.join(ELITES_DIR);
     std::fs::create_dir_all(&elites).map_err(|source| FileError::Write {
         path: elites,
@@ -181,6 +188,7 @@ pub fn resume(dir: &Path, opts: &RunOptions) -> Result<(), RunError> {
         start_logs(dir)?;
     } else {
         truncate_logs(dir, state.generation)?;
+        truncate_jobs(dir, state.generation, dir.join(EVAL_FILE).exists())?;
     }
     let mut eval = evaluator(&state.config, dir, opts)?;
     run_loop(state, dir, eval.as_mut(), opts)
@@ -210,6 +218,135 @@ fn truncate_logs(dir: &Path, keep: u64) -> Result<(), RunError> {
     }
     write_atomic(&dir.join(LOG_JSONL), out.as_bytes())?;
     Ok(())
+}
+
+fn jobs_header() -> String {
+    format!("{}\n", JOBS_COLUMNS.join(","))
+}
+
+/// Keeps the header and the rows of generations `< keep` (and the final evaluation's
+/// when `keep_final`, its `eval.json` being written): the rows the checkpoint covers,
+/// so a resumed run (also after SIGKILL) has no duplicate or missing rows. A folder
+/// without `jobs.csv` (written by an older deepga) gets an empty one.
+fn truncate_jobs(dir: &Path, keep: u64, keep_final: bool) -> Result<(), RunError> {
+    let path = dir.join(JOBS_CSV);
+    let mut out = jobs_header();
+    if path.is_file() {
+        for line in read_text(&path)?.lines().skip(1) {
+            let mut cols = line.split(',');
+            let g = cols.next().and_then(|s| s.parse::<u64>().ok());
+            let phase = cols.next();
+            // A row cut short by a kill has fewer than 8 columns: dropped.
+            let whole = line.split(',').count() == JOBS_COLUMNS.len();
+            let covered = g.is_some_and(|g| g < keep) || (keep_final && phase == Some("final"));
+            if whole && covered {
+                out.push_str(line);
+                out.push('\n');
+            }
+        }
+    }
+    write_atomic(&path, out.as_bytes())?;
+    Ok(())
+}
+
+/// A row of `jobs.csv`. Worker names are the user's (`--name`): a comma, quote or line
+/// break in one is written as `_`, so the file stays plain CSV that splits on commas.
+fn job_row(generation: u64, phase: Phase, time: &JobTime, episodes: &[Episode]) -> String {
+    let worker: String = time
+        .worker
+        .chars()
+        .map(|c| if matches!(c, ',' | '"' | '\n' | '\r') { '_' } else { c })
+        .collect();
+    format!(
+        "{generation},{},{},{},{},{worker},{:.6},{:.6}\n",
+        phase.label(),
+        time.job,
+        episodes.len(),
+        episodes.iter().map(|e| e.frames).sum::<u64>(),
+        time.start,
+        time.end
+    )
+}
+
+enum JobsMsg {
+    Rows(String),
+    Sync(mpsc::Sender<Result<(), FileError>>),
+}
+
+/// Appends `jobs.csv` rows off the run's critical path: a thread of its own writes each
+/// batch's rows (one append and fsync per batch) while the next batch plays; the run
+/// waits for it ([`JobsLog::sync`]) only before its checkpoint.
+struct JobsLog {
+    tx: Option<mpsc::Sender<JobsMsg>>,
+    handle: Option<std::thread::JoinHandle<()>>,
+}
+
+impl JobsLog {
+    fn start(path: PathBuf) -> Self {
+        let (tx, rx) = mpsc::channel::<JobsMsg>();
+        let handle = std::thread::spawn(move || {
+            let mut failed: Option<FileError> = None;
+            for msg in rx {
+                match msg {
+                    JobsMsg::Rows(rows) => {
+                        if failed.is_some() || rows.is_empty() {
+                            continue;
+                        }
+                        let r = std::fs::OpenOptions::new()
+                            .append(true)
+                            .open(&path)
+                            .and_then(|mut f| {
+                                f.write_all(rows.as_bytes())?;
+                                f.sync_data()
+                            });
+                        if let Err(source) = r {
+                            failed = Some(FileError::Write {
+                                path: path.clone(),
+                                source,
+                            });
+                        }
+                    }
+                    JobsMsg::Sync(reply) => {
+                        let _ = reply.send(match failed.take() {
+                            Some(e) => Err(e),
+                            None => Ok(()),
+                        });
+                    }
+                }
+            }
+        });
+        Self {
+            tx: Some(tx),
+            handle: Some(handle),
+        }
+    }
+
+    fn append(&self, rows: String) {
+        if let Some(tx) = &self.tx {
+            let _ = tx.send(JobsMsg::Rows(rows));
+        }
+    }
+
+    /// Waits until every row sent so far is on disk.
+    fn sync(&self) -> Result<(), RunError> {
+        let (reply, done) = mpsc::channel();
+        if let Some(tx) = &self.tx {
+            let _ = tx.send(JobsMsg::Sync(reply));
+        }
+        match done.recv() {
+            Ok(r) => Ok(r?),
+            Err(_) => Ok(()),
+        }
+    }
+}
+
+impl Drop for JobsLog {
+    fn drop(&mut self) {
+        self.tx.take();
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
 }
 
 /// The elite file of the current state.
@@ -294,25 +431,33 @@ pub fn run_loop(
     }));
     budget.set_position(done.min(total));
     budget.reset_eta();
+    let jobs_log = JobsLog::start(dir.join(JOBS_CSV));
     let mut ran = 0u64;
     while !ga.finished() && !stop_requested() && opts.stop_after.is_none_or(|n| ran < n) {
         let start = std::time::Instant::now();
         let frames_before = ga.state().frames;
         let log = loop {
             let batch = ga.ask();
-            let bar = multi.add(ProgressBar::new(batch.jobs.len() as u64));
+            // The bar counts episodes: a cluster may split the batch's jobs.
+            let episodes: usize = batch.jobs.iter().map(|j| j.episode_seeds.len()).sum();
+            let bar = multi.add(ProgressBar::new(episodes as u64));
             bar.set_style(style(&format!(
-                "  gen {:>4} {:<8} [{{bar:30}}] {{pos}}/{{len}} {{elapsed}}",
+                "  gen {:>4} {:<8} [{{bar:30}}] {{pos}}/{{len}} episodes {{elapsed}}",
                 batch.generation,
                 batch.phase.label()
             )));
-            let on_job = |_time: &crate::eval::JobTime, episodes: &[crate::eval::Episode]| {
-                bar.inc(1);
+            let rows = Mutex::new(String::new());
+            let on_job = |time: &JobTime, episodes: &[Episode]| {
+                bar.inc(episodes.len() as u64);
                 if by_frames {
                     budget.inc(episodes.iter().map(|e| e.frames).sum());
                 }
+                if let Ok(mut r) = rows.lock() {
+                    r.push_str(&job_row(batch.generation, batch.phase, time, episodes));
+                }
             };
             let results = eval.evaluate(&batch, &on_job)?;
+            jobs_log.append(rows.into_inner().unwrap_or_default());
             bar.finish_and_clear();
             if let Some(log) = ga.tell(results)? {
                 break log;
@@ -338,6 +483,8 @@ pub fn run_loop(
                 write_atomic(&dir.join(ELITE_FILE), text.as_bytes())?;
             }
         }
+        // Every row of this generation is on disk before the checkpoint covers it.
+        jobs_log.sync()?;
         write_atomic(
             &dir.join(CHECKPOINT_FILE),
             json("the checkpoint", state, false)?.as_bytes(),
@@ -365,13 +512,22 @@ pub fn run_loop(
         return Ok(());
     }
     if ga.finished() && cfg.ga.final_eval_episodes > 0 && !dir.join(EVAL_FILE).exists() {
-        final_evaluation(dir, &cfg, opts)?;
+        final_evaluation(dir, &cfg, opts, eval, &jobs_log, ga.state().generation)?;
     }
     Ok(())
 }
 
-/// Scores the run's last elite over the configured episodes into `eval.json`.
-fn final_evaluation(dir: &Path, cfg: &Config, opts: &RunOptions) -> Result<(), RunError> {
+/// Scores the run's last elite over the configured episodes into `eval.json`: on this
+/// machine's threads, or on a cluster as a batch of one-episode jobs (phase `final`;
+/// the workers play it under the same protocol, so the scores are the same bits).
+fn final_evaluation(
+    dir: &Path,
+    cfg: &Config,
+    opts: &RunOptions,
+    eval: &mut dyn Evaluator,
+    jobs_log: &JobsLog,
+    generation: u64,
+) -> Result<(), RunError> {
     let path = dir.join(ELITE_FILE);
     let (file, params) = EliteFile::load(&path)?;
     let eval_opts = EvalOptions {
@@ -382,7 +538,42 @@ fn final_evaluation(dir: &Path, cfg: &Config, opts: &RunOptions) -> Result<(), R
         lockstep: cfg.ga.lockstep,
         show_progress: !opts.quiet,
     };
-    let report = evaluate(&file, &params, &path.display().to_string(), &eval_opts)?;
+    let label = path.display().to_string();
+    let rows = Mutex::new(String::new());
+    let on_job = |time: &JobTime, episodes: &[Episode]| {
+        if let Ok(mut r) = rows.lock() {
+            r.push_str(&job_row(generation, Phase::Final, time, episodes));
+        }
+    };
+    let report = if eval.plays_final() {
+        eval_opts.check()?;
+        let (_, cap) = protocol_env(&file.env, eval_opts.protocol);
+        let seeds = episode_seeds(eval_opts.eval_seed, eval_opts.episodes);
+        let batch = Batch {
+            generation,
+            phase: Phase::Final,
+            sigma: file.sigma,
+            pool: vec![file.genome.clone()],
+            jobs: seeds
+                .iter()
+                .map(|&s| Job {
+                    recipe: Recipe::Cached(0),
+                    episode_seeds: vec![s],
+                    frame_cap: cap,
+                })
+                .collect(),
+        };
+        let eps: Vec<Episode> = eval
+            .evaluate(&batch, &on_job)?
+            .into_iter()
+            .flatten()
+            .collect();
+        EvalReport::new(&label, &file, file.net.tag(), &eval_opts, cap, seeds, &eps)
+    } else {
+        evaluate_timed(&file, &params, &label, &eval_opts, &on_job)?
+    };
+    jobs_log.append(rows.into_inner().unwrap_or_default());
+    jobs_log.sync()?;
     write_atomic(
         &dir.join(EVAL_FILE),
         json("the evaluation", &report, true)?.as_bytes(),

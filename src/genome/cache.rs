@@ -143,3 +143,152 @@ impl ParamCache {
         Ok(Arc::new(v))
     }
 }
+
+/// One cached vector of a [`BudgetCache`] and when it was last used.
+struct Entry {
+    params: Arc<Vec<f32>>,
+    used: u64,
+}
+
+/// Parameter vectors of several runs under one memory budget (a `deepga worker`
+/// serving every live run): one map per namespace (a run's config hash: the same
+/// chain under the same config is the same vector), least recently used vectors evicted
+/// first across all of them.
+///
+/// A genome that is not cached is built from the nearest cached ancestor of its chain
+/// (the longest cached prefix) by the remaining mutations, else by replaying its chain;
+/// every path gives the same bits as [`super::build_params`]. The vectors of the pool
+/// just prepared are never evicted by that call, so a pool larger than the budget is
+/// still played (the budget is then exceeded by that pool).
+pub struct BudgetCache {
+    budget_bytes: usize,
+    maps: HashMap<String, HashMap<Vec<u64>, Entry>>,
+    bytes: usize,
+    tick: u64,
+    evicted: u64,
+}
+
+impl BudgetCache {
+    pub fn new(budget_bytes: usize) -> Self {
+        Self {
+            budget_bytes,
+            maps: HashMap::new(),
+            bytes: 0,
+            tick: 0,
+            evicted: 0,
+        }
+    }
+
+    /// Bytes of the cached vectors.
+    pub fn bytes(&self) -> usize {
+        self.bytes
+    }
+
+    /// Vectors cached, over every namespace.
+    pub fn len(&self) -> usize {
+        self.maps.values().map(HashMap::len).sum()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Vectors evicted so far.
+    pub fn evicted(&self) -> u64 {
+        self.evicted
+    }
+
+    /// Drops a namespace (a run that is no longer live).
+    pub fn forget(&mut self, ns: &str) {
+        if let Some(m) = self.maps.remove(ns) {
+            self.bytes -= m.values().map(|e| e.params.len() * 4).sum::<usize>();
+        }
+    }
+
+    /// The namespaces held.
+    pub fn namespaces(&self) -> Vec<String> {
+        self.maps.keys().cloned().collect()
+    }
+
+    /// The vectors of `pool` (in pool order) under namespace `ns`, building the missing
+    /// ones from their nearest cached ancestors; then evicts least recently used
+    /// vectors (not of this pool) until the cache is within its budget.
+    pub fn prepare(
+        &mut self,
+        ns: &str,
+        layout: &Layout,
+        pool: &[Genome],
+        sigma: f32,
+    ) -> Result<Vec<Arc<Vec<f32>>>, BuildError> {
+        if pool.iter().any(|g| g.seeds.is_empty()) {
+            return Err(BuildError::EmptyChain);
+        }
+        self.tick += 1;
+        let tick = self.tick;
+        let map = self.maps.entry(ns.to_string()).or_default();
+        let mut missing: Vec<&Genome> = Vec::new();
+        for g in pool {
+            if let Some(e) = map.get_mut(&g.seeds) {
+                e.used = tick;
+            } else if !missing.contains(&g) {
+                missing.push(g);
+            }
+        }
+        // The nearest cached ancestor of each missing genome (length of its prefix).
+        let ancestry: Vec<(&Genome, Option<usize>)> = missing
+            .into_iter()
+            .map(|g| {
+                let k = (1..g.seeds.len())
+                    .rev()
+                    .find(|&k| map.contains_key(&g.seeds[..k]));
+                (g, k)
+            })
+            .collect();
+        let (children, orphans): (Vec<_>, Vec<_>) =
+            ancestry.into_iter().partition(|(_, k)| k.is_some());
+        let map_ref = &*map;
+        let built: Vec<(Vec<u64>, Arc<Vec<f32>>)> = children
+            .par_iter()
+            .map(|(g, k)| {
+                let k = k.expect("partitioned on Some");
+                let mut v = map_ref[&g.seeds[..k]].params.as_ref().clone();
+                for &s in &g.seeds[k..] {
+                    mutate(s, sigma, &mut v);
+                }
+                (g.seeds.clone(), Arc::new(v))
+            })
+            .collect();
+        let orphans: Vec<Genome> = orphans.into_iter().map(|(g, _)| g.clone()).collect();
+        let replayed = build_many(layout, &orphans, sigma);
+        for (seeds, params) in built
+            .into_iter()
+            .chain(orphans.iter().map(|g| g.seeds.clone()).zip(replayed.into_iter().map(Arc::new)))
+        {
+            self.bytes += params.len() * 4;
+            map.insert(seeds, Entry { params, used: tick });
+        }
+        let out: Vec<Arc<Vec<f32>>> = pool.iter().map(|g| map[&g.seeds].params.clone()).collect();
+        self.evict(tick);
+        Ok(out)
+    }
+
+    /// Evicts least recently used vectors used before `keep` until within budget.
+    fn evict(&mut self, keep: u64) {
+        while self.bytes > self.budget_bytes {
+            let oldest = self
+                .maps
+                .iter()
+                .flat_map(|(ns, m)| m.iter().map(move |(k, e)| (e.used, ns, k)))
+                .filter(|(used, _, _)| *used < keep)
+                .min_by_key(|(used, _, _)| *used)
+                .map(|(_, ns, k)| (ns.clone(), k.clone()));
+            let Some((ns, k)) = oldest else { return };
+            if let Some(m) = self.maps.get_mut(&ns) {
+                if let Some(e) = m.remove(&k) {
+                    self.bytes -= e.params.len() * 4;
+                    self.evicted += 1;
+                }
+            }
+        }
+    }
+}

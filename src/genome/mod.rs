@@ -12,7 +12,7 @@ pub mod cache;
 pub mod elite;
 pub mod export;
 
-pub use cache::{build, BuildError, ParamCache, Recipe};
+pub use cache::{build, BudgetCache, BuildError, ParamCache, Recipe};
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 use rand_xoshiro::Xoshiro256PlusPlus;

@@ -70,6 +70,7 @@ fn spawn_workers(
         simulate,
         quiet: true,
         stop: Some(stop.clone()),
+        cache_mb: None,
     };
     let handle = std::thread::spawn(move || {
         if let Err(e) = serve(&w) {
