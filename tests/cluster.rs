@@ -246,6 +246,8 @@ fn a_master_killed_mid_generation_resumes_to_the_same_run() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert_eq!(outcome(&local), outcome(&dir));
+    // jobs.csv after the SIGKILL and the resume: every job once.
+    check_jobs_csv(&dir, 4, 6, 2);
 }
 
 #[test]
@@ -706,4 +708,54 @@ fn a_second_master_of_a_live_run_is_refused() {
         "{err}"
     );
     assert!(!second.exists(), "the refused run wrote nothing");
+}
+
+fn worker_threads(server: &RedisServer, name: &str, threads: usize) -> Child {
+    let t = threads.to_string();
+    command(
+        server,
+        &[
+            "worker", "--redis", &server.url(), "--threads", &t, "--name", name, "--quiet",
+        ],
+    )
+    .stdout(Stdio::null())
+    .stderr(Stdio::null())
+    .spawn()
+    .unwrap()
+}
+
+#[test]
+fn validation_split_to_the_pool_width_equals_the_local_run() {
+    // 2 candidates x 4 validation episodes in lockstep runs of 4: two jobs locally; on
+    // 4 live worker threads, four jobs of two episodes.
+    let mut o = tiny(500, 2);
+    o.extend([
+        "ga.validation_episodes=4".to_string(),
+        "ga.lockstep=4".to_string(),
+    ]);
+    let local = local_run(&o, "local-split");
+    let server = RedisServer::start_with_user("deepga", &redis_support::random_password());
+    let _w = Procs(vec![
+        worker_threads(&server, "s1", 2),
+        worker_threads(&server, "s2", 2),
+    ]);
+    let mut con = connection(&server);
+    wait_for("4 live worker threads", || {
+        deepga::cluster::count_threads(&mut con).unwrap_or(0) == 4
+    });
+    let dir = tempdir("dist-split").join("run");
+    master(&server, &dir, &o);
+    assert_eq!(outcome(&local), outcome(&dir));
+    let rows = std::fs::read_to_string(dir.join("jobs.csv")).unwrap();
+    let validate: Vec<&str> = rows.lines().filter(|l| l.contains(",validate,")).collect();
+    assert_eq!(validate.len(), 2 * 4, "{rows}");
+    assert!(
+        validate.iter().all(|l| l.split(',').nth(3) == Some("2")),
+        "{rows}"
+    );
+    // Locally the same batches are two jobs of four episodes.
+    let rows = std::fs::read_to_string(local.join("jobs.csv")).unwrap();
+    let validate: Vec<&str> = rows.lines().filter(|l| l.contains(",validate,")).collect();
+    assert_eq!(validate.len(), 2 * 2, "{rows}");
+    check_jobs_csv(&dir, 2, 6, 2);
 }

@@ -133,6 +133,36 @@ fn direct_convolutions_give_the_same_run_on_any_thread_count_and_lockstep() {
     assert!(written.contains("conv_impl = \"direct\""), "{written}");
 }
 
+/// `jobs.csv` without its timing and worker columns, sorted: (generation, phase, job,
+/// episodes, frames) per row of the training and validation batches; the final
+/// evaluation's rows (one per thread's share, which depends on timing) summed to
+/// (episodes, frames).
+fn jobs_rows(dir: &Path) -> (Vec<String>, (u64, u64)) {
+    let text = std::fs::read_to_string(dir.join("jobs.csv")).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next(),
+        Some("generation,phase,job,episodes,frames,worker,start,end")
+    );
+    let mut rows = Vec::new();
+    let mut fin = (0, 0);
+    for l in lines {
+        let c: Vec<&str> = l.split(',').collect();
+        assert_eq!(c.len(), 8, "{l}");
+        if c[1] == "final" {
+            fin.0 += c[3].parse::<u64>().unwrap();
+            fin.1 += c[4].parse::<u64>().unwrap();
+        } else {
+            rows.push(c[..5].join(","));
+        }
+    }
+    let n = rows.len();
+    rows.sort();
+    rows.dedup();
+    assert_eq!(rows.len(), n, "duplicate rows in {}", dir.display());
+    (rows, fin)
+}
+
 fn deepga(args: &[String]) -> std::process::Child {
     Command::new(env!("CARGO_BIN_EXE_deepga"))
         .args(args)
@@ -197,6 +227,7 @@ fn killed_with_sigkill_and_resumed_equals_uninterrupted() {
     assert_eq!(names(&full.join("elites")), names(&cut.join("elites")));
 
     assert_eq!(log_body(&full), log_body(&cut));
+    assert_eq!(jobs_rows(&full), jobs_rows(&cut), "jobs.csv: no row lost or doubled");
     assert_eq!(elite_seeds(&full), elite_seeds(&cut));
     assert_eq!(eval_scores(&full), eval_scores(&cut));
     let c1 = std::fs::read_to_string(full.join("checkpoint.json")).unwrap();

@@ -162,3 +162,87 @@ fn the_evaluator_reports_each_job_as_it_finishes() {
     assert!(total > 0);
     assert_eq!(frames.load(Ordering::Relaxed), total);
 }
+
+/// A cluster splits a job's episodes into smaller jobs when its threads outnumber the
+/// jobs (`split_jobs`): every piece, played in lockstep or alone, gives the episodes the
+/// bits of the whole job, for both convolution implementations and every recurrent
+/// variant.
+#[test]
+fn a_job_split_into_smaller_jobs_gives_the_same_episodes() {
+    use deepga::eval::{split_jobs, Job};
+    use deepga::genome::{build_many, Genome, Recipe};
+    use deepga::nn::Recurrent;
+    use std::sync::Arc;
+    let cfg = Config::from_str_with(DEFAULT_CONFIG, "d", &[]).unwrap();
+    for recurrent in [
+        Recurrent::None,
+        Recurrent::Thesis,
+        Recurrent::Released,
+        Recurrent::Evolvable,
+    ] {
+        for conv_impl in [ConvImpl::Libtorch, ConvImpl::Direct] {
+            let mut net = NetConfig::new(Arch::Small, recurrent);
+            net.conv_impl = conv_impl;
+            net.recurrent_dropout = 0.3;
+            let mut whole = Worker::new(&cfg.env, &net, 8).unwrap();
+            let layout = whole.net.layout().clone();
+            let pool: Vec<Arc<Vec<f32>>> = build_many(&layout, &[Genome::new(3)], 0.002)
+                .into_iter()
+                .map(Arc::new)
+                .collect();
+            let job = Job {
+                recipe: Recipe::Mutate {
+                    parent: 0,
+                    seed: 11,
+                },
+                episode_seeds: (20..26).collect(),
+                frame_cap: 1_200,
+            };
+            let all = whole.run(&job, &pool, 0.002).unwrap();
+            // One job on a pool of 6 threads: six one-episode jobs; of 3: three of two.
+            for width in [6, 3] {
+                let plan = split_jobs(std::slice::from_ref(&job), width);
+                assert_eq!(plan.len(), width);
+                let mut pieces = Vec::new();
+                for (i, r) in plan {
+                    assert_eq!(i, 0);
+                    let piece = Job {
+                        episode_seeds: job.episode_seeds[r].to_vec(),
+                        ..job.clone()
+                    };
+                    pieces.extend(whole.run(&piece, &pool, 0.002).unwrap());
+                }
+                assert_eq!(
+                    all, pieces,
+                    "recurrent={recurrent:?} conv_impl={conv_impl:?} width={width}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn split_jobs_goes_to_one_episode_per_job_at_the_limit() {
+    use deepga::eval::{split_jobs, Job};
+    use deepga::genome::Recipe;
+    let jobs: Vec<Job> = (0..40)
+        .map(|i| Job {
+            recipe: Recipe::Cached(i / 4),
+            episode_seeds: (0..if i % 4 == 3 { 6 } else { 8 }).collect(),
+            frame_cap: 0,
+        })
+        .collect();
+    // Fewer threads than jobs: unchanged.
+    let same = split_jobs(&jobs, 40);
+    assert_eq!(same.len(), 40);
+    assert!(same.iter().enumerate().all(|(k, (i, r))| k == *i && r.len() == jobs[k].episode_seeds.len()));
+    // 720 threads: chapter 7's 10 candidates x 30 episodes as 300 one-episode jobs.
+    let wide = split_jobs(&jobs, 720);
+    assert_eq!(wide.len(), 300);
+    assert!(wide.iter().all(|(_, r)| r.len() == 1));
+    // 100 threads: each job in two, in episode order.
+    let two = split_jobs(&jobs, 100);
+    assert_eq!(two.len(), 80);
+    assert_eq!(two[0], (0, 0..4));
+    assert_eq!(two[1], (0, 4..8));
+}

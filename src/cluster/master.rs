@@ -432,13 +432,15 @@ impl RedisEvaluator {
         {
             let all: Vec<&[u8]> = msgs.iter().map(|m| m.as_slice()).collect();
             let (run, info, keys) = (self.run.clone(), info.clone(), self.keys.clone());
-            self.link.run(
-                |con| {
-                    con.xtrim::<_, ()>(&keys.results, StreamMaxlen::Equals(0))?;
-                    publish_batch(con, &keys, &info, &batch.pool, &all)
-                },
-                |con| publish_run(con, &keys, &run),
-            )?;
+            self.link.call(|con| {
+                // A Redis restarted without persistence since the last batch has lost
+                // the run: publish it again first.
+                if !con.exists::<_, bool>(&keys.info)? {
+                    publish_run(con, &keys, &run)?;
+                }
+                con.xtrim::<_, ()>(&keys.results, StreamMaxlen::Equals(0))?;
+                publish_batch(con, &keys, &info, &batch.pool, &all)
+            })?;
         }
         if !self.pools.contains(&info.pool_key) {
             self.pools.push(info.pool_key.clone());
@@ -455,31 +457,35 @@ impl RedisEvaluator {
         let mut missing = n;
         let mut last_id = "0-0".to_string();
         let mut last_claim = Instant::now();
+        let mut reconnects = self.link.reconnects();
         while missing > 0 {
             self.check_lease()?;
             let read = StreamReadOptions::default().block(500).count(1000);
-            let (run, info2, keys) = (self.run.clone(), info.clone(), self.keys.clone());
+            let reply: Option<StreamReadReply> = self.link.call(|con| {
+                con.xread_options(&[results_key.as_str()], &[last_id.as_str()], &read)
+            })?;
+            // After any reconnection (here, in a reclaim or the lease's check): if Redis
+            // lost its data, publish everything still missing again (results already
+            // accepted are kept).
             let mut lost = false;
-            let reply: Option<StreamReadReply> = self.link.run(
-                |con| con.xread_options(&[results_key.as_str()], &[last_id.as_str()], &read),
-                |con| {
-                    // After a reconnection: if Redis lost its data, publish everything
-                    // still missing again (results already accepted are kept).
-                    let exists: bool = con.exists(&keys.info)?;
-                    if !exists {
-                        lost = true;
-                        publish_run(con, &keys, &run)?;
-                        let again: Vec<&[u8]> = results
-                            .iter()
-                            .zip(&msgs)
-                            .filter(|(r, _)| r.is_none())
-                            .map(|(_, m)| m.as_slice())
-                            .collect();
-                        publish_batch(con, &keys, &info2, &batch.pool, &again)?;
+            if self.link.reconnects() != reconnects {
+                reconnects = self.link.reconnects();
+                let (run, info2, keys) = (self.run.clone(), info.clone(), self.keys.clone());
+                lost = self.link.call(|con| {
+                    if con.exists::<_, bool>(&keys.info)? {
+                        return Ok(false);
                     }
-                    Ok(())
-                },
-            )?;
+                    publish_run(con, &keys, &run)?;
+                    let again: Vec<&[u8]> = results
+                        .iter()
+                        .zip(&msgs)
+                        .filter(|(r, _)| r.is_none())
+                        .map(|(_, m)| m.as_slice())
+                        .collect();
+                    publish_batch(con, &keys, &info2, &batch.pool, &again)?;
+                    Ok(true)
+                })?;
+            }
             if lost {
                 eprintln!(
                     "master: Redis lost its data; published generation {} ({}) of run {} again: {missing} jobs",
@@ -567,7 +573,10 @@ impl RedisEvaluator {
         self.link.call(|con| {
             con.xtrim::<_, ()>(&jobs_key, StreamMaxlen::Equals(0))?;
             let pending: redis::streams::StreamPendingCountReply =
-                con.xpending_count(&jobs_key, GROUP, "-", "+", 10_000)?;
+                match con.xpending_count(&jobs_key, GROUP, "-", "+", 10_000) {
+                    Err(e) if e.code() == Some("NOGROUP") => return Ok(()),
+                    r => r?,
+                };
             let ids: Vec<&str> = pending.ids.iter().map(|p| p.id.as_str()).collect();
             if !ids.is_empty() {
                 con.xack::<_, _, _, ()>(&jobs_key, GROUP, &ids)?;
@@ -599,16 +608,21 @@ impl RedisEvaluator {
         let mut start = "0-0".to_string();
         loop {
             let s = start.clone();
-            let reply: StreamAutoClaimReply = self.link.call(|con| {
-                con.xautoclaim_options(
+            let reply: Option<StreamAutoClaimReply> = self.link.call(|con| {
+                match con.xautoclaim_options(
                     &jobs_key,
                     GROUP,
                     "master",
                     idle,
                     s.as_str(),
                     StreamAutoClaimOptions::default().count(1000),
-                )
+                ) {
+                    // Redis lost its data: the batch loop publishes it again.
+                    Err(e) if e.code() == Some("NOGROUP") => Ok(None),
+                    r => r.map(Some),
+                }
             })?;
+            let Some(reply) = reply else { return Ok(()) };
             for entry in &reply.claimed {
                 let msg: Option<JobMsg> =
                     field(entry, "job").and_then(|b| serde_json::from_slice(&b).ok());

@@ -345,6 +345,9 @@ pub struct Link {
     con: Option<Connection>,
     /// What to call this side in messages (`master`, `worker NAME`).
     who: String,
+    /// Reconnections so far (a master checks after any of them whether Redis lost its
+    /// data).
+    reconnects: u64,
 }
 
 /// Read timeout of a connection: longer than any `BLOCK` deepga issues (1 s).
@@ -374,6 +377,7 @@ impl Link {
             client,
             con: None,
             who: who.to_string(),
+            reconnects: 0,
         };
         let mut con = link.connect_once().map_err(|e| link.classify(e))?;
         if opts.password.is_none() {
@@ -437,6 +441,7 @@ impl Link {
                     Ok(c) => {
                         self.con = Some(c);
                         reconnected = true;
+                        self.reconnects += 1;
                         eprintln!(
                             "{}: reconnected to Redis at {}",
                             self.who,
@@ -486,6 +491,11 @@ impl Link {
                 self.con = None;
             }
         }
+    }
+
+    /// How many times this link has reconnected.
+    pub fn reconnects(&self) -> u64 {
+        self.reconnects
     }
 
     /// [`Link::run`] with nothing to redo after a reconnection.

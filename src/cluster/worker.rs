@@ -32,9 +32,9 @@ const REGISTER_EVERY: Duration = Duration::from_secs(2);
 /// Default parameter-cache budget per worker thread, in MB. A node with 4 GB per core
 /// runs one thread per core: 2 GB of cached vectors per thread leaves the other half
 /// for each thread's networks (one per live run's config), emulators and the process.
-/// About 60 Large-net vectors (33 MB each) per thread: with 4 live chapter-7 runs
-/// (20 parents and 10 candidates each) a 1-thread worker still keeps every current and
-/// previous pool.
+/// That is about 125 Large-net vectors (16.2 MB each) per thread; a chapter-7 run needs
+/// about 50 at once (its 20 parents, 10 candidates and the next 20 parents, built from
+/// the parents by one mutation each), so a 2-thread worker keeps 4 such runs whole.
 pub const DEFAULT_CACHE_MB_PER_THREAD: usize = 2048;
 
 /// Options of a worker process.

@@ -3,7 +3,8 @@
 //! 1. the overhead per job: one batch played by one in-process worker thread over Redis
 //!    against the same batch on one local thread;
 //! 2. the master's dispatch capacity: no-op jobs answered at once by simulated workers
-//!    (a lower bound: the simulated workers share this machine's two cores);
+//!    (a lower bound: the simulated workers share this machine's two cores), for one run
+//!    and for 4 live runs sharing the workers;
 //! 3. from those, the projected overhead of a population-1000 Large-net generation on
 //!    720 worker cores, against the compute time of that generation;
 //! 4. the scaling from one to two `deepga worker` processes on this machine.
@@ -127,23 +128,53 @@ pub fn section(game: &str, url: &str, rows: &mut Vec<Row>) -> Result<()> {
         note: format!("{:.2}x local time", t_redis / t_local),
     });
 
-    // 2. Dispatch capacity: no-op jobs, simulated workers.
+    // 2. Dispatch capacity: no-op jobs, simulated workers; one run alone, then 4 live
+    // runs sharing the workers (each master publishes and collects its own batch).
     let sim_threads = 4;
     let n_sim = 4 * POPULATION;
     let mut master = RedisEvaluator::new(&small, "bench-dispatch", &opts)?;
     let (stop, h) = spawn_workers(&opts, sim_threads, true);
     timed(&mut master, &batch(0, 50, 400))?;
     let (t_sim, _) = timed(&mut master, &batch(1, n_sim, 400))?;
+    drop(master);
+    let capacity = n_sim as f64 / t_sim;
+    let runs = 4;
+    let mut masters = (0..runs)
+        .map(|r| RedisEvaluator::new(&small, &format!("bench-dispatch-{r}"), &opts))
+        .collect::<Result<Vec<_>, _>>()?;
+    for m in &mut masters {
+        timed(m, &batch(0, 50, 400))?;
+    }
+    let t = Instant::now();
+    std::thread::scope(|s| -> Result<()> {
+        let handles: Vec<_> = masters
+            .iter_mut()
+            .map(|m| s.spawn(move || timed(m, &batch(1, POPULATION, 400)).map(|_| ())))
+            .collect();
+        for h in handles {
+            h.join()
+                .map_err(|_| anyhow::anyhow!("a bench master panicked"))??;
+        }
+        Ok(())
+    })?;
+    let t_shared = t.elapsed().as_secs_f64();
+    drop(masters);
     stop.store(true, Ordering::Relaxed);
     h.join().ok();
-    let capacity = n_sim as f64 / t_sim;
+    let shared_capacity = (runs * POPULATION) as f64 / t_shared;
     println!(
-        "  dispatch capacity: {capacity:.0} jobs/s ({n_sim} no-op jobs, {sim_threads} simulated worker threads on this machine: a lower bound)"
+        "  dispatch capacity: {capacity:.0} jobs/s one run ({n_sim} no-op jobs), {shared_capacity:.0} jobs/s with {runs} live runs ({runs} x {POPULATION} jobs at once; target >= 10,000: {}); {sim_threads} simulated worker threads on this machine: a lower bound",
+        verdict(shared_capacity >= 10_000.0)
     );
     rows.push(Row {
         component: "cluster dispatch (no-op jobs)".into(),
         micros: 1e6 / capacity,
         note: format!("{capacity:.0} jobs/s"),
+    });
+    rows.push(Row {
+        component: format!("cluster dispatch, {runs} live runs"),
+        micros: 1e6 / shared_capacity,
+        note: format!("{shared_capacity:.0} jobs/s"),
     });
 
     // 3. Projection: a population-1000 Large-net generation on 720 worker cores.
