@@ -227,7 +227,11 @@ fn killed_with_sigkill_and_resumed_equals_uninterrupted() {
     assert_eq!(names(&full.join("elites")), names(&cut.join("elites")));
 
     assert_eq!(log_body(&full), log_body(&cut));
-    assert_eq!(jobs_rows(&full), jobs_rows(&cut), "jobs.csv: no row lost or doubled");
+    assert_eq!(
+        jobs_rows(&full),
+        jobs_rows(&cut),
+        "jobs.csv: no row lost or doubled"
+    );
     assert_eq!(elite_seeds(&full), elite_seeds(&cut));
     assert_eq!(eval_scores(&full), eval_scores(&cut));
     let c1 = std::fs::read_to_string(full.join("checkpoint.json")).unwrap();

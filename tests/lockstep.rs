@@ -235,7 +235,10 @@ fn split_jobs_goes_to_one_episode_per_job_at_the_limit() {
     // Fewer threads than jobs: unchanged.
     let same = split_jobs(&jobs, 40);
     assert_eq!(same.len(), 40);
-    assert!(same.iter().enumerate().all(|(k, (i, r))| k == *i && r.len() == jobs[k].episode_seeds.len()));
+    assert!(same
+        .iter()
+        .enumerate()
+        .all(|(k, (i, r))| k == *i && r.len() == jobs[k].episode_seeds.len()));
     // 720 threads: chapter 7's 10 candidates x 30 episodes as 300 one-episode jobs.
     let wide = split_jobs(&jobs, 720);
     assert_eq!(wide.len(), 300);

@@ -17,7 +17,9 @@ pub mod train;
 #[derive(Parser)]
 #[command(
     name = "deepga",
-    version,
+    version = deepga::cluster::VERSION,
+    // Read once per process (it names this CPU); clap takes a `&'static str`.
+    long_version = &*Box::leak(deepga::provenance::long_version().into_boxed_str()),
     about = "Deep GA on Atari and the River Crossing Task, with recurrent convolution"
 )]
 struct Cli {
@@ -171,6 +173,11 @@ pub enum Cmd {
         /// thread: fits a node with 4 GB per core).
         #[arg(long, value_name = "MB")]
         cache_mb: Option<usize>,
+        /// Serve runs of another deepga build (another `deepga --version` build id) when
+        /// they use net.conv_impl = "direct", whose bits are the same on every build and
+        /// CPU; runs on libtorch's convolutions are still refused.
+        #[arg(long)]
+        allow_other_build: bool,
     },
     /// Export an elite's weights (safetensors, PyTorch layout) and a JSON architecture file.
     Export {
@@ -315,6 +322,7 @@ pub fn run() -> Result<ExitCode> {
             name,
             quiet,
             cache_mb,
+            allow_other_build,
         } => {
             let opts = deepga::cluster::worker::WorkerOptions {
                 cluster: deepga::cluster::ClusterOptions::from_env(&redis)?,
@@ -324,6 +332,7 @@ pub fn run() -> Result<ExitCode> {
                 quiet,
                 stop: None,
                 cache_mb,
+                allow_other_build,
             };
             deepga::cluster::worker::serve(&opts)?;
         }

@@ -9,8 +9,8 @@
 //! of its run and its registry entry; a resume needs none of them (it publishes its
 //! run again from the checkpoint).
 use super::{
-    count_threads, ensure_group, field, fresh_id, BatchInfo, ClusterError, ClusterOptions,
-    JobMsg, Link, ResultMeta, RunInfo, RunKeys, GROUP, LEASE, LEASE_REFRESH, RUNS, VERSION,
+    count_threads, ensure_group, field, fresh_id, BatchInfo, ClusterError, ClusterOptions, JobMsg,
+    Link, ResultMeta, RunInfo, RunKeys, GROUP, LEASE, LEASE_REFRESH, RUNS, VERSION,
 };
 use crate::config::Config;
 use crate::eval::{

@@ -8,14 +8,14 @@
 //! the thread blocks on all the streams at once. Parameters come from one
 //! [`BudgetCache`] per process (a map per run under one `--cache-mb` budget).
 use super::{
-    field, get_json, BatchInfo, ClusterError, ClusterOptions, JobMsg, Link,
-    ResultMeta, RunInfo, RunKeys, GROUP, RUNS, VERSION, WORKER_PREFIX, WORKER_TTL,
+    field, get_json, BatchInfo, ClusterError, ClusterOptions, JobMsg, Link, ResultMeta, RunInfo,
+    RunKeys, GROUP, RUNS, VERSION, WORKER_PREFIX, WORKER_TTL,
 };
 use crate::config::{Config, EnvConfig};
 use crate::eval::score::{protocol_env, Protocol};
 use crate::eval::{unix_seconds, Episode, Phase, Worker};
 use crate::genome::{BudgetCache, Genome};
-use crate::nn::Layout;
+use crate::nn::{ConvImpl, Layout};
 use indicatif::{ProgressBar, ProgressStyle};
 use redis::streams::{StreamReadOptions, StreamReadReply};
 use redis::{Commands, Connection, RedisError};
@@ -54,6 +54,10 @@ pub struct WorkerOptions {
     /// Budget of the parameter cache over every run, in MB (`None`: the default,
     /// [`DEFAULT_CACHE_MB_PER_THREAD`] per thread).
     pub cache_mb: Option<usize>,
+    /// Serve runs of another deepga build, if they use `net.conv_impl = "direct"`
+    /// (deepga's own convolutions, whose bits are tested to be the same on every CPU and
+    /// kernel set); runs on libtorch's convolutions are refused all the same.
+    pub allow_other_build: bool,
 }
 
 /// What a worker process has done.
@@ -176,11 +180,7 @@ pub fn serve(opts: &WorkerOptions) -> Result<Arc<Counters>, ClusterError> {
             if last_register.is_none_or(|t| t.elapsed() >= REGISTER_EVERY) {
                 last_register = Some(Instant::now());
                 let r = link.call(|con| {
-                    con.pset_ex::<_, _, ()>(
-                        &register_key,
-                        threads,
-                        WORKER_TTL.as_millis() as u64,
-                    )
+                    con.pset_ex::<_, _, ()>(&register_key, threads, WORKER_TTL.as_millis() as u64)
                 });
                 if let Err(e) = r {
                     shared.fail(e);
@@ -247,19 +247,34 @@ pub fn serve(opts: &WorkerOptions) -> Result<Arc<Counters>, ClusterError> {
     }
 }
 
-fn check_version(theirs: &str, what: &str) -> Result<(), ClusterError> {
-    if theirs != VERSION {
+/// Refuses work from another build (`VERSION` carries the build id) unless
+/// `allow_other` (`--allow-other-build`; the run's config is checked by the caller).
+fn check_version(theirs: &str, what: &str, allow_other: bool) -> Result<(), ClusterError> {
+    if theirs != VERSION && !allow_other {
         return Err(ClusterError::Version(format!(
-            "{what} comes from deepga {theirs}, this worker is deepga {VERSION}: run the same version on every machine"
+            "{what} comes from deepga {theirs}, this worker is deepga {VERSION}: build every machine from the same sources (compare `deepga --version`), or pass --allow-other-build for runs with net.conv_impl = \"direct\""
         )));
     }
     Ok(())
 }
 
 /// A run's info checked against this build: its version and its config hash.
-fn live_run(info: RunInfo) -> Result<LiveRun, ClusterError> {
-    check_version(&info.version, &format!("run {}", info.run_id))?;
+fn live_run(info: RunInfo, opts: &WorkerOptions) -> Result<LiveRun, ClusterError> {
+    let what = format!("run {}", info.run_id);
+    check_version(&info.version, &what, opts.allow_other_build)?;
     let cfg = Config::from_str_with(&info.config, "the run's config", &[])?;
+    if info.version != VERSION {
+        if cfg.net.conv_impl != ConvImpl::Direct {
+            return Err(ClusterError::Version(format!(
+                "{what} comes from deepga {}, this worker is deepga {VERSION}, and it uses libtorch's convolutions, whose bits depend on the build: run the same build on every machine (--allow-other-build serves only net.conv_impl = \"direct\")",
+                info.version
+            )));
+        }
+        eprintln!(
+            "worker: serving {what} of another build ({}, this worker is {VERSION}) with --allow-other-build: its direct convolutions give the same bits",
+            info.version
+        );
+    }
     if cfg.hash() != info.config_hash {
         return Err(ClusterError::ConfigHash(format!(
             "run {} announces config hash {}, but its config hashes to {} here: run every machine on the same deepga build",
@@ -322,7 +337,7 @@ fn refresh_runs(shared: &Shared, link: &mut Link) -> Result<Vec<Arc<LiveRun>>, C
         match old.iter().find(|r| r.info == info) {
             Some(r) => now.push(r.clone()),
             None => {
-                let r = Arc::new(live_run(info)?);
+                let r = Arc::new(live_run(info, shared.opts)?);
                 fresh.push(r.clone());
                 now.push(r);
             }
@@ -506,14 +521,7 @@ fn thread_loop(shared: &Shared, thread: usize, consumer: &str) -> Result<(), Clu
             };
             cursor = pos + 1;
             play_entry(
-                shared,
-                &mut link,
-                &mut nets,
-                &runs[pos],
-                consumer,
-                &stream,
-                &id,
-                job,
+                shared, &mut link, &mut nets, &runs[pos], consumer, &stream, &id, job,
             )?;
         }
     }
@@ -539,6 +547,7 @@ fn play_entry(
     check_version(
         &msg.version,
         &format!("job {} of generation {}", msg.index, msg.generation),
+        shared.opts.allow_other_build,
     )?;
     let mut run = run.clone();
     if msg.session != run.info.session {
@@ -548,7 +557,7 @@ fn play_entry(
             link.call(|con| get_json(con, &run.keys.info))?;
         match now.and_then(Result::ok) {
             Some(info) if info.session == msg.session => {
-                let fresh = Arc::new(live_run(info)?);
+                let fresh = Arc::new(live_run(info, shared.opts)?);
                 if let Ok(mut rs) = shared.runs.write() {
                     for r in rs.iter_mut() {
                         if r.keys.run_id == fresh.keys.run_id {

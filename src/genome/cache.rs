@@ -260,10 +260,12 @@ impl BudgetCache {
             .collect();
         let orphans: Vec<Genome> = orphans.into_iter().map(|(g, _)| g.clone()).collect();
         let replayed = build_many(layout, &orphans, sigma);
-        for (seeds, params) in built
-            .into_iter()
-            .chain(orphans.iter().map(|g| g.seeds.clone()).zip(replayed.into_iter().map(Arc::new)))
-        {
+        for (seeds, params) in built.into_iter().chain(
+            orphans
+                .iter()
+                .map(|g| g.seeds.clone())
+                .zip(replayed.into_iter().map(Arc::new)),
+        ) {
             self.bytes += params.len() * 4;
             map.insert(seeds, Entry { params, used: tick });
         }

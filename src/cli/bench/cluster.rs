@@ -72,6 +72,7 @@ fn spawn_workers(
         quiet: true,
         stop: Some(stop.clone()),
         cache_mb: None,
+        allow_other_build: false,
     };
     let handle = std::thread::spawn(move || {
         if let Err(e) = serve(&w) {
