@@ -210,6 +210,10 @@ pub enum Cmd {
         /// Hide the status line.
         #[arg(long)]
         quiet: bool,
+        /// Budget of the parameter cache over every live run, in MB (default 2048 per
+        /// thread: fits a node with 4 GB per core).
+        #[arg(long, value_name = "MB")]
+        cache_mb: Option<usize>,
         /// Serve runs of another deepga build (another `deepga --version` build id) when
         /// they use net.conv_impl = "direct", whose bits are the same on every build and
         /// CPU; runs on libtorch's convolutions are still refused.
@@ -370,6 +374,7 @@ pub fn run() -> Result<ExitCode> {
             threads,
             name,
             quiet,
+            cache_mb,
             allow_other_build,
         } => {
             let opts = deepga::cluster::worker::WorkerOptions {
@@ -379,6 +384,7 @@ pub fn run() -> Result<ExitCode> {
                 simulate: false,
                 quiet,
                 stop: None,
+                cache_mb,
                 allow_other_build,
             };
             deepga::cluster::worker::serve(&opts)?;
