@@ -1,5 +1,5 @@
 //! The commands, one file per family: [`train`] (train, resume), [`elite`] (play, eval,
-//! compare, viz, export, robustness, games), [`report`] (table, plot), `study` (in
+//! compare, viz, export, robustness, games), [`report`] (table, plot, cluster-plan), `study` (in
 //! [`train`]), [`rc`] (the RC Task's modular agents) and [`bench`].
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -141,6 +141,32 @@ pub enum Cmd {
         quiet: bool,
         #[command(flatten)]
         cluster: train::ClusterArgs,
+    },
+    /// Project a cluster from recorded job times: each RUN_DIR's jobs.csv replayed
+    /// through W worker threads with K runs in flight (busy fraction, idle per barrier,
+    /// generation time, frames/s per core, one run's and the study's wall time).
+    ClusterPlan {
+        /// Run folders with a jobs.csv (and config.toml, log.csv).
+        #[arg(required = true)]
+        run_dirs: Vec<PathBuf>,
+        /// Worker thread counts (comma-separated or repeated).
+        #[arg(long, value_delimiter = ',', default_values_t = deepga::report::plan::DEFAULT_WORKERS)]
+        workers: Vec<usize>,
+        /// Runs in flight (comma-separated or repeated); the K `deepga study` would pick
+        /// is added and marked with *.
+        #[arg(long, value_delimiter = ',', default_values_t = deepga::report::plan::DEFAULT_CONCURRENT)]
+        concurrent: Vec<usize>,
+        /// The study whose wall time is projected (its number of runs; default: the
+        /// chapter-7 plan's 120 runs).
+        #[arg(long, value_name = "PLAN.toml")]
+        plan: Option<PathBuf>,
+        /// Frames of one run: a number (default 4e9, chapter 7's), or `config` for the
+        /// run folders' ga.frame_budget.
+        #[arg(long, value_name = "FRAMES|config")]
+        budget: Option<String>,
+        /// Output folder of cluster-plan.csv and cluster-plan.json (never overwritten).
+        #[arg(long, default_value = "cluster-plan")]
+        out: PathBuf,
     },
     /// Continue a run from its checkpoint.
     Resume {
@@ -299,6 +325,14 @@ pub fn run() -> Result<ExitCode> {
             quiet,
             cluster,
         } => train::study(&plan, quiet, &cluster)?,
+        Cmd::ClusterPlan {
+            run_dirs,
+            workers,
+            concurrent,
+            plan,
+            budget,
+            out,
+        } => report::cluster_plan(&run_dirs, &workers, &concurrent, plan, budget, &out)?,
         Cmd::Resume {
             run_dir,
             quiet,

@@ -1,5 +1,7 @@
-//! `deepga table` and `deepga plot` over a tree of run folders.
-use anyhow::Result;
+//! `deepga table` and `deepga plot` over a tree of run folders, and `deepga
+//! cluster-plan` over recorded job times.
+use anyhow::{bail, Result};
+use deepga::report::plan;
 use std::path::{Path, PathBuf};
 
 /// Thesis Table 7.2 (text on stdout, CSV and Markdown files).
@@ -17,5 +19,76 @@ pub fn plot(results: &Path, out: Option<PathBuf>, seed: u64) -> Result<()> {
     for p in deepga::report::plot(results, &out, seed)? {
         println!("wrote {}", p.display());
     }
+    Ok(())
+}
+
+/// `deepga cluster-plan`: the table of [`plan::cluster_plan`] on stdout, CSV and JSON
+/// into `out`.
+pub fn cluster_plan(
+    run_dirs: &[PathBuf],
+    workers: &[usize],
+    concurrent: &[usize],
+    plan_path: Option<PathBuf>,
+    budget: Option<String>,
+    out: &Path,
+) -> Result<()> {
+    if let Some(w) = workers.iter().find(|w| **w == 0) {
+        bail!("--workers {w}: give worker thread counts of at least 1");
+    }
+    if let Some(k) = concurrent.iter().find(|k| **k == 0) {
+        bail!("--concurrent {k}: give runs in flight of at least 1");
+    }
+    let runs = run_dirs
+        .iter()
+        .map(|d| plan::load_recorded(d))
+        .collect::<Result<Vec<_>, _>>()?;
+    let budget = match budget.as_deref() {
+        None => plan::CHAPTER7_BUDGET,
+        Some("config") => {
+            let b = runs[0].frame_budget;
+            if let Some(r) = runs
+                .iter()
+                .find(|r| r.frame_budget != b || r.frame_budget == 0)
+            {
+                bail!(
+                    "--budget config: {} has ga.frame_budget = {} (the first run folder {}): give --budget FRAMES",
+                    r.dir.display(),
+                    r.frame_budget,
+                    b
+                );
+            }
+            b
+        }
+        Some(s) => match s.parse::<f64>() {
+            Ok(f) if f.is_finite() && f >= 1.0 && f <= u64::MAX as f64 && f.fract() == 0.0 => {
+                f as u64
+            }
+            _ => bail!("--budget {s:?}: give a whole number of frames (e.g. 4e9) or `config`"),
+        },
+    };
+    let study_runs = match &plan_path {
+        None => plan::CHAPTER7_RUNS,
+        Some(p) => {
+            let plan = deepga::study::load_plan(p)?;
+            deepga::study::expand(&plan, p)?.len()
+        }
+    };
+    // Every (W, K) asked for, plus the K `deepga study` would pick for each W.
+    let population = runs[0].population;
+    let mut settings: Vec<(usize, usize)> = Vec::new();
+    for &w in workers {
+        let picked = plan::pick_concurrency(w, population, study_runs).0;
+        for k in concurrent.iter().copied().chain([picked]) {
+            if !settings.contains(&(w, k)) {
+                settings.push((w, k));
+            }
+        }
+    }
+    settings.sort();
+    let p = plan::cluster_plan(&runs, &settings, budget, study_runs);
+    // The files first: an existing one is refused before anything is printed.
+    let (csv, json) = plan::write_plan(&p, out)?;
+    print!("{}", plan::render_text(&p));
+    println!("wrote {} and {}", csv.display(), json.display());
     Ok(())
 }

@@ -4,12 +4,14 @@
 //! - [`stats`] has the tests and summaries (Welch, Mann–Whitney, bootstrap median CI).
 //! - [`mod@table`] builds Table 7.2 (text, CSV, Markdown); [`table()`] is the entry point.
 //! - [`mod@plot`] draws one learning-curve PNG per game; [`plot()`] is the entry point.
+//! - [`mod@plan`] replays recorded job times through a cluster (`deepga cluster-plan`).
 //!
 //! Output files are never overwritten: each is written to a temporary file in the same
 //! folder and then linked into place only if the target does not exist yet. A run of
 //! [`table()`] or [`plot()`] whose output already exists fails before writing anything,
 //! with [`ReportError::OutputExists`] naming the file and the fix.
 
+pub mod plan;
 pub mod plot;
 pub mod runs;
 pub mod stats;

@@ -1,0 +1,968 @@
+//! `deepga cluster-plan`: what a cluster would give, replayed from the job times a run
+//! recorded (`jobs.csv`, one row per job), before anyone rents the cluster.
+//!
+//! The model ([`simulate`]) is the GA's own schedule with the recorded durations:
+//!
+//! - Each run is a sequence of batches, **train** then **validate** per generation; a
+//!   batch is released when the run's previous batch has finished (the barriers), each
+//!   run's barriers its own.
+//! - **List scheduling** on W worker threads: whenever a thread is free it takes the
+//!   next job (in job order) of a released batch; a thread that finds none waits for
+//!   the next batch to be released. With K runs in flight the thread takes from the runs
+//!   in turn (round robin over the runs that have a released job), as a worker serving
+//!   every live run does (fair across runs).
+//! - K runs in flight as `deepga study --concurrent K` starts them: together at time 0.
+//!   Run slot `k` replays recorded run `k mod M` (M run folders given) from its
+//!   recorded generation `(k div M) mod G`, cycling through its G recorded generations,
+//!   and never ends (a finished run's slot is refilled at once in a study), so the K
+//!   slots stay busy.
+//! - Measured in steady state: the window runs from the time every slot has finished
+//!   its first generation to the time every slot has finished `1 + S` generations
+//!   ([`PlanOptions::generations`]); busy fraction, idle and frames are counted inside
+//!   it, the generation time over each slot's generations 2 to `1 + S`.
+//!
+//! The projections assume the cluster's cores play as fast as the machine that recorded
+//! the jobs, and that the recorded generations are representative of a whole run
+//! (episodes lengthen as agents learn: record generations from the part of a run that
+//! matters). Dispatch overhead is not modelled (`deepga bench --redis` measures it).
+use super::ReportError;
+use crate::ga::log::{COL_FRAMES, CONFIG_FILE, LOG_CSV};
+use serde::Serialize;
+use std::cmp::Reverse;
+use std::collections::{BTreeMap, BinaryHeap};
+use std::fs;
+use std::path::{Path, PathBuf};
+
+/// The file of a run's recorded job times.
+pub const JOBS_CSV: &str = "jobs.csv";
+/// Its header, exactly.
+pub const JOBS_HEADER: &str = "generation,phase,job,episodes,frames,worker,start,end";
+/// The chapter-7 plan's runs: 12 games x {standard, released} x 5 seeds
+/// (`configs/chapter7/study.toml`), the study projected without `--plan`.
+pub const CHAPTER7_RUNS: usize = 120;
+/// The chapter-7 budget per run, projected without `--budget`.
+pub const CHAPTER7_BUDGET: u64 = 4_000_000_000;
+/// The default worker thread counts of the table.
+pub const DEFAULT_WORKERS: [usize; 3] = [64, 720, 3000];
+/// The default runs in flight of the table.
+pub const DEFAULT_CONCURRENT: [usize; 5] = [1, 2, 5, 10, 20];
+/// Train jobs in flight per worker thread that [`pick_concurrency`] aims for.
+///
+/// Our choice (the issue is silent): a batch's barrier costs about its longest job, up
+/// to the 20,000-frame cap, several times a mean episode; with 16 train jobs per thread
+/// in flight the other runs' jobs cover most of that wait. On synthetic recordings
+/// (population 1,000, lognormal episodes of mean 6,000 frames capped at 20,000, played
+/// at 3,300 frames/s) this model gives K = 12 on 720 threads and projects 86 % busy
+/// with today's 40 lockstep validation jobs, 99.9 % with one-episode validation jobs
+/// (docs/cluster.md).
+pub const JOBS_PER_THREAD: usize = 16;
+
+/// One recorded job as the model replays it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Job {
+    /// `end - start` in the recording.
+    pub seconds: f64,
+    /// Frames its episodes played.
+    pub frames: u64,
+}
+
+impl Job {
+    pub fn new(seconds: f64, frames: u64) -> Self {
+        Self { seconds, frames }
+    }
+}
+
+/// One recorded generation: its two batches in job order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Generation {
+    pub generation: u64,
+    pub train: Vec<Job>,
+    /// Empty when the generation validated nothing.
+    pub validate: Vec<Job>,
+}
+
+/// One run folder's recording.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordedRun {
+    pub dir: PathBuf,
+    /// `ga.population` of its `config.toml`.
+    pub population: usize,
+    /// `ga.frame_budget` of its `config.toml` (0: none).
+    pub frame_budget: u64,
+    /// Mean frames per generation of its `log.csv` (what the budget counts).
+    pub frames_per_generation: f64,
+    /// The generations `jobs.csv` holds, in order.
+    pub generations: Vec<Generation>,
+    /// The final evaluation's jobs (phase `final`), empty when not recorded.
+    pub final_jobs: Vec<Job>,
+}
+
+fn parse_err(path: &Path, msg: impl Into<String>) -> ReportError {
+    ReportError::Parse {
+        path: path.to_path_buf(),
+        msg: msg.into(),
+    }
+}
+
+fn read_text(path: &Path) -> Result<String, ReportError> {
+    fs::read_to_string(path).map_err(|source| ReportError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Reads a run folder's `jobs.csv`, `config.toml` and `log.csv`.
+pub fn load_recorded(dir: &Path) -> Result<RecordedRun, ReportError> {
+    let jobs_path = dir.join(JOBS_CSV);
+    if !jobs_path.is_file() {
+        return Err(parse_err(
+            &jobs_path,
+            "missing: record job times with a run of this deepga (`deepga train` writes jobs.csv in every run folder)",
+        ));
+    }
+    let (generations, final_jobs) = parse_jobs(&jobs_path, &read_text(&jobs_path)?)?;
+    let config_path = dir.join(CONFIG_FILE);
+    let config: toml::Value = toml::from_str(&read_text(&config_path)?).map_err(|e| {
+        parse_err(
+            &config_path,
+            e.message().split_whitespace().collect::<Vec<_>>().join(" "),
+        )
+    })?;
+    let ga_int = |key: &str| {
+        config
+            .get("ga")
+            .and_then(|g| g.get(key))
+            .and_then(toml::Value::as_integer)
+            .and_then(|v| u64::try_from(v).ok())
+            .ok_or_else(|| parse_err(&config_path, format!("no integer ga.{key}")))
+    };
+    let population = ga_int("population")? as usize;
+    let frame_budget = ga_int("frame_budget")?;
+    let log_path = dir.join(LOG_CSV);
+    let frames_per_generation = read_frames_per_generation(&log_path)?;
+    Ok(RecordedRun {
+        dir: dir.to_path_buf(),
+        population,
+        frame_budget,
+        frames_per_generation,
+        generations,
+        final_jobs,
+    })
+}
+
+/// The mean frames per generation of a `log.csv`: its last cumulative `frames` over its
+/// rows (one per generation, from generation 0).
+fn read_frames_per_generation(path: &Path) -> Result<f64, ReportError> {
+    let text = read_text(path)?;
+    let mut lines = text.lines().filter(|l| !l.trim().is_empty());
+    let header = lines
+        .next()
+        .ok_or_else(|| parse_err(path, "empty file: expected a header line"))?;
+    let col = header
+        .split(',')
+        .position(|c| c.trim() == COL_FRAMES)
+        .ok_or_else(|| parse_err(path, format!("header has no `{COL_FRAMES}` column")))?;
+    let (mut rows, mut last) = (0u64, 0u64);
+    for (i, line) in lines.enumerate() {
+        last = line
+            .split(',')
+            .nth(col)
+            .and_then(|f| f.trim().parse().ok())
+            .ok_or_else(|| parse_err(path, format!("line {}: no integer frames", i + 2)))?;
+        rows += 1;
+    }
+    if rows == 0 || last == 0 {
+        return Err(parse_err(
+            path,
+            "no generation with frames: let the run finish a generation first",
+        ));
+    }
+    Ok(last as f64 / rows as f64)
+}
+
+type Batches = BTreeMap<u64, [BTreeMap<usize, Job>; 2]>;
+
+/// Parses `jobs.csv` into generations (train and validate batches in job order) and the
+/// final evaluation's jobs. Every row must be well formed, every job listed once, and
+/// every batch hold the jobs 0 to n-1.
+pub fn parse_jobs(path: &Path, text: &str) -> Result<(Vec<Generation>, Vec<Job>), ReportError> {
+    let mut lines = text.lines().enumerate();
+    match lines.next() {
+        Some((_, h)) if h.trim() == JOBS_HEADER => {}
+        other => {
+            return Err(parse_err(
+                path,
+                format!(
+                    "header {:?}: expected `{JOBS_HEADER}`",
+                    other.map(|(_, h)| h).unwrap_or("")
+                ),
+            ))
+        }
+    }
+    let mut batches: Batches = BTreeMap::new();
+    let mut finals: BTreeMap<usize, Job> = BTreeMap::new();
+    for (i, line) in lines {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let n = i + 1;
+        let f: Vec<&str> = line.split(',').map(str::trim).collect();
+        // The worker's name sits between the first five fields and the last two, so a
+        // name with a comma in it does not shift the times.
+        if f.len() < 8 {
+            return Err(parse_err(
+                path,
+                format!("line {n}: {} fields, expected 8", f.len()),
+            ));
+        }
+        let bad = |what: &str, v: &str| parse_err(path, format!("line {n}: {what} {v:?}"));
+        let generation: u64 = f[0].parse().map_err(|_| bad("generation", f[0]))?;
+        let job: usize = f[2].parse().map_err(|_| bad("job", f[2]))?;
+        let _episodes: u64 = f[3].parse().map_err(|_| bad("episodes", f[3]))?;
+        let frames: u64 = f[4].parse().map_err(|_| bad("frames", f[4]))?;
+        let (s, e) = (f[f.len() - 2], f[f.len() - 1]);
+        let start: f64 = s.parse().map_err(|_| bad("start", s))?;
+        let end: f64 = e.parse().map_err(|_| bad("end", e))?;
+        if !(start.is_finite() && end.is_finite() && end >= start) {
+            return Err(parse_err(
+                path,
+                format!("line {n}: end {e} before start {s}"),
+            ));
+        }
+        let rec = Job::new(end - start, frames);
+        let slot = match f[1] {
+            "train" => &mut batches.entry(generation).or_default()[0],
+            "validate" => &mut batches.entry(generation).or_default()[1],
+            "final" => &mut finals,
+            p => return Err(bad("phase (expected train, validate or final)", p)),
+        };
+        if slot.insert(job, rec).is_some() {
+            return Err(parse_err(
+                path,
+                format!(
+                    "line {n}: generation {generation} {} job {job} is listed twice",
+                    f[1]
+                ),
+            ));
+        }
+    }
+    let in_order = |m: BTreeMap<usize, Job>, what: String| -> Result<Vec<Job>, ReportError> {
+        for (want, have) in m.keys().enumerate() {
+            if *have != want {
+                return Err(parse_err(path, format!("{what} has no job {want}")));
+            }
+        }
+        Ok(m.into_values().collect())
+    };
+    let mut gens = Vec::new();
+    for (g, [train, validate]) in batches {
+        if train.is_empty() {
+            return Err(parse_err(
+                path,
+                format!("generation {g} has validate jobs but no train jobs"),
+            ));
+        }
+        gens.push(Generation {
+            generation: g,
+            train: in_order(train, format!("generation {g}'s train batch"))?,
+            validate: in_order(validate, format!("generation {g}'s validate batch"))?,
+        });
+    }
+    if gens.is_empty() {
+        return Err(parse_err(
+            path,
+            "no train jobs: let the run finish a generation first",
+        ));
+    }
+    Ok((gens, in_order(finals, "the final batch".into())?))
+}
+
+/// K for `deepga study` without `--concurrent`: enough runs in flight that the pool's
+/// threads have [`JOBS_PER_THREAD`] train jobs each, `ceil(16 x live_threads /
+/// population)`, bounded by the runs left (and at least 1). Returns K and the reason,
+/// one line to print.
+pub fn pick_concurrency(
+    live_threads: usize,
+    population: usize,
+    runs_left: usize,
+) -> (usize, String) {
+    let cap = runs_left.max(1);
+    if live_threads == 0 {
+        return (
+            1,
+            "no live worker threads yet: one run at a time (pass --concurrent K to choose)".into(),
+        );
+    }
+    let want = (JOBS_PER_THREAD * live_threads)
+        .div_ceil(population.max(1))
+        .max(1);
+    let k = want.min(cap);
+    let mut reason = format!(
+        "{want} run(s) x population {population} keep {JOBS_PER_THREAD} train jobs in flight per live worker thread ({live_threads} threads)"
+    );
+    if k < want {
+        reason.push_str(&format!(", bounded by the {runs_left} run(s) left"));
+    }
+    (k, reason)
+}
+
+/// An `f64` with a total order (`f64::total_cmp`), for the event heap.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Time(f64);
+impl Eq for Time {}
+impl PartialOrd for Time {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+impl Ord for Time {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        self.0.total_cmp(&other.0)
+    }
+}
+
+/// Options of the model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlanOptions {
+    /// S: generations each run slot plays in the measured window after its first.
+    pub generations: usize,
+}
+
+impl PlanOptions {
+    /// S = twice the longest recording (each recorded generation replayed at least
+    /// twice), at least 6.
+    pub fn for_runs(runs: &[RecordedRun]) -> Self {
+        let g = runs.iter().map(|r| r.generations.len()).max().unwrap_or(1);
+        Self {
+            generations: (2 * g).max(6),
+        }
+    }
+}
+
+/// What [`simulate`] measured for one setting, in steady state.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Simulated {
+    pub workers: usize,
+    pub concurrent: usize,
+    /// Busy thread-seconds over thread-seconds in the window.
+    pub busy: f64,
+    /// Idle thread-seconds (waiting at a barrier) over thread-seconds in the window:
+    /// `busy + idle = 1`.
+    pub idle: f64,
+    /// Idle thread-seconds per train barrier (threads waiting for a run's train batch
+    /// to finish while no run had a job), over W: seconds of the whole pool.
+    pub idle_train_barrier_seconds: f64,
+    /// The same for validate barriers.
+    pub idle_validate_barrier_seconds: f64,
+    /// Mean generation time of a run, seconds, per slot.
+    pub generation_seconds: Vec<f64>,
+    /// Frames played per second per worker thread in the window.
+    pub frames_per_core_second: f64,
+}
+
+/// One run slot of the simulation.
+struct Slot<'a> {
+    run: &'a RecordedRun,
+    /// Index into `run.generations` of the current generation.
+    gen: usize,
+    /// 0 train, 1 validate.
+    phase: usize,
+    next: usize,
+    /// When the current batch is (or was) released.
+    release: f64,
+    /// The latest end of the current batch's jobs assigned so far.
+    max_end: f64,
+    /// The phase of the barrier the current batch waits for (the previous batch's).
+    waits_on: usize,
+    gen_start: f64,
+    /// (start, end) of each finished generation.
+    finished: Vec<(f64, f64)>,
+}
+
+impl Slot<'_> {
+    fn jobs(&self) -> &[Job] {
+        let g = &self.run.generations[self.gen];
+        if self.phase == 0 {
+            &g.train
+        } else {
+            &g.validate
+        }
+    }
+
+    fn has_job_at(&self, t: f64) -> bool {
+        self.release <= t && self.next < self.jobs().len()
+    }
+
+    /// Assigns the next job at `t`; returns it, and records the barriers it closes.
+    fn take(&mut self, t: f64, barriers: &mut Vec<(usize, f64)>) -> Job {
+        let job = self.jobs()[self.next];
+        self.next += 1;
+        self.max_end = self.max_end.max(t + job.seconds);
+        // The batch's last job is out: it ends at `max_end`, which releases the next.
+        if self.next >= self.jobs().len() {
+            let end = self.max_end;
+            barriers.push((self.phase, end));
+            self.waits_on = self.phase;
+            if self.phase == 0 && !self.run.generations[self.gen].validate.is_empty() {
+                self.phase = 1;
+            } else {
+                self.finished.push((self.gen_start, end));
+                self.gen_start = end;
+                self.gen = (self.gen + 1) % self.run.generations.len();
+                self.phase = 0;
+            }
+            self.next = 0;
+            self.release = end;
+        }
+        job
+    }
+}
+
+/// Replays `runs` through `workers` threads with `concurrent` runs in flight (see the
+/// module's doc) and measures the steady state.
+pub fn simulate(
+    runs: &[RecordedRun],
+    workers: usize,
+    concurrent: usize,
+    opts: PlanOptions,
+) -> Simulated {
+    let (w, k) = (workers.max(1), concurrent.max(1));
+    let m = runs.len().max(1);
+    let mut slots: Vec<Slot> = (0..k)
+        .map(|s| {
+            let run = &runs[s % m];
+            Slot {
+                run,
+                gen: (s / m) % run.generations.len(),
+                phase: 0,
+                next: 0,
+                release: 0.0,
+                max_end: 0.0,
+                waits_on: 1,
+                gen_start: 0.0,
+                finished: Vec::new(),
+            }
+        })
+        .collect();
+    let target = 1 + opts.generations.max(1);
+    let mut heap: BinaryHeap<Reverse<(Time, usize)>> =
+        (0..w).map(|t| Reverse((Time(0.0), t))).collect();
+    // Busy intervals (start, end, frames) and idle intervals (start, end, barrier phase).
+    let mut busy: Vec<(f64, f64, u64)> = Vec::new();
+    let mut idle: Vec<(f64, f64, usize)> = Vec::new();
+    let mut barriers: Vec<(usize, f64)> = Vec::new();
+    let mut rr = k - 1;
+    let mut t1: Option<f64> = None;
+    while let Some(Reverse((Time(t), th))) = heap.pop() {
+        if t1.is_some_and(|e| t >= e) {
+            break;
+        }
+        let chosen = (1..=k)
+            .map(|o| (rr + o) % k)
+            .find(|&s| slots[s].has_job_at(t));
+        match chosen {
+            Some(s) => {
+                rr = s;
+                let job = slots[s].take(t, &mut barriers);
+                busy.push((t, t + job.seconds, job.frames));
+                heap.push(Reverse((Time(t + job.seconds), th)));
+            }
+            None => {
+                // Every slot's current batch waits for a barrier: sleep until the first.
+                let (r, phase) = slots
+                    .iter()
+                    .map(|s| (s.release, s.waits_on))
+                    .min_by(|a, b| a.0.total_cmp(&b.0))
+                    .unwrap_or((t, 0));
+                idle.push((t, r, phase));
+                heap.push(Reverse((Time(r.max(t)), th)));
+            }
+        }
+        if t1.is_none() && slots.iter().all(|s| s.finished.len() >= target) {
+            t1 = Some(
+                slots
+                    .iter()
+                    .map(|s| s.finished[target - 1].1)
+                    .fold(0.0, f64::max),
+            );
+        }
+    }
+    let t0 = slots.iter().map(|s| s.finished[0].1).fold(0.0, f64::max);
+    let t1 = t1.unwrap_or(t0);
+    let span = (t1 - t0).max(0.0);
+    let overlap = |a: f64, b: f64| (b.min(t1) - a.max(t0)).max(0.0);
+    let busy_s: f64 = busy.iter().map(|&(a, b, _)| overlap(a, b)).sum();
+    let frames: f64 = busy
+        .iter()
+        .map(|&(a, b, f)| {
+            if b > a {
+                f as f64 * overlap(a, b) / (b - a)
+            } else if a >= t0 && a < t1 {
+                f as f64
+            } else {
+                0.0
+            }
+        })
+        .sum();
+    let mut idle_s = [0.0f64; 2];
+    for &(a, b, p) in &idle {
+        idle_s[p] += overlap(a, b);
+    }
+    let mut count = [0usize; 2];
+    for &(p, at) in &barriers {
+        if at > t0 && at <= t1 {
+            count[p] += 1;
+        }
+    }
+    let per_barrier = |p: usize| {
+        if count[p] == 0 {
+            0.0
+        } else {
+            idle_s[p] / count[p] as f64 / w as f64
+        }
+    };
+    let denom = w as f64 * span;
+    Simulated {
+        workers: w,
+        concurrent: k,
+        busy: if denom > 0.0 { busy_s / denom } else { 0.0 },
+        idle: if denom > 0.0 {
+            (idle_s[0] + idle_s[1]) / denom
+        } else {
+            0.0
+        },
+        idle_train_barrier_seconds: per_barrier(0),
+        idle_validate_barrier_seconds: per_barrier(1),
+        generation_seconds: slots
+            .iter()
+            .map(|s| {
+                let g = &s.finished[1..target];
+                g.iter().map(|(a, b)| b - a).sum::<f64>() / g.len() as f64
+            })
+            .collect(),
+        frames_per_core_second: if denom > 0.0 { frames / denom } else { 0.0 },
+    }
+}
+
+/// The makespan of `jobs` list-scheduled (in order, each to the earliest-free thread)
+/// on `threads` threads.
+pub fn makespan(jobs: &[Job], threads: usize) -> f64 {
+    let mut heap: BinaryHeap<Reverse<(Time, usize)>> = (0..threads.max(1))
+        .map(|t| Reverse((Time(0.0), t)))
+        .collect();
+    let mut end = 0.0f64;
+    for j in jobs {
+        let Some(Reverse((Time(t), th))) = heap.pop() else {
+            break;
+        };
+        end = end.max(t + j.seconds);
+        heap.push(Reverse((Time(t + j.seconds), th)));
+    }
+    end
+}
+
+/// One row of the cluster plan: a setting and its projections.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PlanRow {
+    pub workers: usize,
+    pub concurrent: usize,
+    /// Whether [`pick_concurrency`] picks this K for these workers.
+    pub picked: bool,
+    pub busy: f64,
+    pub idle_train_barrier_seconds: f64,
+    pub idle_validate_barrier_seconds: f64,
+    /// Mean generation time over the runs in flight.
+    pub generation_seconds: f64,
+    pub frames_per_core_second: f64,
+    /// One run of the budget: its generations at this generation time, plus its final
+    /// evaluation on its share (W / K) of the threads.
+    pub run_seconds: f64,
+    /// The study: its runs in waves of K (the last wave with the runs left).
+    pub study_seconds: f64,
+}
+
+/// The whole plan: inputs and rows.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ClusterPlan {
+    pub runs: Vec<PathBuf>,
+    /// Frames per run projected.
+    pub budget: u64,
+    /// Runs in the study projected.
+    pub study_runs: usize,
+    /// Generations per run slot in the measured window (S).
+    pub measured_generations: usize,
+    pub rows: Vec<PlanRow>,
+}
+
+/// The projected wall seconds of one run of `budget` frames with `k` runs in flight on
+/// `w` threads, from its simulation.
+fn run_seconds(runs: &[RecordedRun], sim: &Simulated, budget: u64) -> f64 {
+    let m = runs.len().max(1);
+    let share = (sim.workers / sim.concurrent).max(1);
+    let per_slot: Vec<f64> = sim
+        .generation_seconds
+        .iter()
+        .enumerate()
+        .map(|(s, g)| {
+            let run = &runs[s % m];
+            let gens = (budget as f64 / run.frames_per_generation).ceil();
+            gens * g + makespan(&run.final_jobs, share)
+        })
+        .collect();
+    per_slot.iter().sum::<f64>() / per_slot.len().max(1) as f64
+}
+
+/// Builds the plan: one row per (W, K) of `settings` (in that order), each projecting a
+/// run of `budget` frames and a study of `study_runs` runs.
+pub fn cluster_plan(
+    runs: &[RecordedRun],
+    settings: &[(usize, usize)],
+    budget: u64,
+    study_runs: usize,
+) -> ClusterPlan {
+    let opts = PlanOptions::for_runs(runs);
+    let population = runs.first().map(|r| r.population).unwrap_or(1);
+    let mut cache: BTreeMap<(usize, usize), (Simulated, f64)> = BTreeMap::new();
+    let mut sim = |w: usize, k: usize| {
+        cache
+            .entry((w, k))
+            .or_insert_with(|| {
+                let s = simulate(runs, w, k, opts);
+                let r = run_seconds(runs, &s, budget);
+                (s, r)
+            })
+            .clone()
+    };
+    let mut rows = Vec::new();
+    for &(w, k) in settings {
+        let (s, run) = sim(w, k);
+        // The study's runs in waves of K; a K above the runs is the runs.
+        let kk = k.min(study_runs.max(1));
+        let (waves, rest) = (study_runs / kk, study_runs % kk);
+        let wave = if kk == k { run } else { sim(w, kk).1 };
+        let study = waves as f64 * wave + if rest > 0 { sim(w, rest).1 } else { 0.0 };
+        rows.push(PlanRow {
+            workers: w,
+            concurrent: k,
+            picked: pick_concurrency(w, population, study_runs).0 == k,
+            busy: s.busy,
+            idle_train_barrier_seconds: s.idle_train_barrier_seconds,
+            idle_validate_barrier_seconds: s.idle_validate_barrier_seconds,
+            generation_seconds: s.generation_seconds.iter().sum::<f64>()
+                / s.generation_seconds.len().max(1) as f64,
+            frames_per_core_second: s.frames_per_core_second,
+            run_seconds: run,
+            study_seconds: study,
+        });
+    }
+    ClusterPlan {
+        runs: runs.iter().map(|r| r.dir.clone()).collect(),
+        budget,
+        study_runs,
+        measured_generations: opts.generations,
+        rows,
+    }
+}
+
+/// The CSV columns of [`render_csv`].
+pub const PLAN_COLUMNS: &str = "workers,concurrent,picked,busy,idle_train_barrier_seconds,idle_validate_barrier_seconds,generation_seconds,frames_per_core_second,run_seconds,study_seconds";
+
+/// The plan as CSV ([`PLAN_COLUMNS`]).
+pub fn render_csv(plan: &ClusterPlan) -> String {
+    let mut out = format!("{PLAN_COLUMNS}\n");
+    for r in &plan.rows {
+        out.push_str(&format!(
+            "{},{},{},{:.4},{:.3},{:.3},{:.3},{:.1},{:.0},{:.0}\n",
+            r.workers,
+            r.concurrent,
+            r.picked,
+            r.busy,
+            r.idle_train_barrier_seconds,
+            r.idle_validate_barrier_seconds,
+            r.generation_seconds,
+            r.frames_per_core_second,
+            r.run_seconds,
+            r.study_seconds
+        ));
+    }
+    out
+}
+
+/// Seconds in the unit that reads best: s, min, h or days.
+pub fn human_seconds(s: f64) -> String {
+    if s < 120.0 {
+        format!("{s:.1} s")
+    } else if s < 7200.0 {
+        format!("{:.1} min", s / 60.0)
+    } else if s < 3.0 * 86400.0 {
+        format!("{:.1} h", s / 3600.0)
+    } else {
+        format!("{:.1} days", s / 86400.0)
+    }
+}
+
+/// The plan as an aligned text table (`*` marks the K `deepga study` would pick).
+pub fn render_text(plan: &ClusterPlan) -> String {
+    let head = [
+        "workers",
+        "K",
+        "busy",
+        "idle/train barrier",
+        "idle/validate barrier",
+        "generation",
+        "frames/s/core",
+        "one run",
+        "study",
+    ];
+    let mut rows: Vec<Vec<String>> = vec![head.iter().map(|s| s.to_string()).collect()];
+    for r in &plan.rows {
+        rows.push(vec![
+            r.workers.to_string(),
+            format!("{}{}", r.concurrent, if r.picked { "*" } else { "" }),
+            format!("{:.1} %", 100.0 * r.busy),
+            format!("{:.2} s", r.idle_train_barrier_seconds),
+            format!("{:.2} s", r.idle_validate_barrier_seconds),
+            format!("{:.2} s", r.generation_seconds),
+            format!("{:.0}", r.frames_per_core_second),
+            human_seconds(r.run_seconds),
+            human_seconds(r.study_seconds),
+        ]);
+    }
+    let widths: Vec<usize> = (0..head.len())
+        .map(|c| rows.iter().map(|r| r[c].len()).max().unwrap_or(0))
+        .collect();
+    let mut out = format!(
+        "cluster plan from {} run folder(s): one run of {:.3e} frames, a study of {} runs; \
+         idle in seconds of the whole pool per barrier; * = the K `deepga study` picks\n",
+        plan.runs.len(),
+        plan.budget as f64,
+        plan.study_runs
+    );
+    for r in rows {
+        let cells: Vec<String> = r
+            .iter()
+            .zip(&widths)
+            .map(|(c, w)| format!("{c:>w$}"))
+            .collect();
+        out.push_str(cells.join("  ").trim_end());
+        out.push('\n');
+    }
+    out
+}
+
+/// Names of the files [`write_plan`] writes.
+pub const PLAN_CSV: &str = "cluster-plan.csv";
+pub const PLAN_JSON: &str = "cluster-plan.json";
+
+/// Writes `cluster-plan.csv` and `cluster-plan.json` into `out_dir` (created if
+/// missing); fails with [`ReportError::OutputExists`] before writing anything if either
+/// exists. Returns the two paths.
+pub fn write_plan(plan: &ClusterPlan, out_dir: &Path) -> Result<(PathBuf, PathBuf), ReportError> {
+    let (csv, json) = (out_dir.join(PLAN_CSV), out_dir.join(PLAN_JSON));
+    if let Some(p) = [&csv, &json].into_iter().find(|p| p.exists()) {
+        return Err(ReportError::OutputExists(p.clone()));
+    }
+    fs::create_dir_all(out_dir).map_err(|source| ReportError::Io {
+        path: out_dir.to_path_buf(),
+        source,
+    })?;
+    let text = serde_json::to_string_pretty(plan).map_err(|e| parse_err(&json, e.to_string()))?;
+    super::write_new(&csv, render_csv(plan).as_bytes())?;
+    super::write_new(&json, text.as_bytes())?;
+    Ok((csv, json))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(gens: Vec<(Vec<f64>, Vec<f64>)>, fpg: f64) -> RecordedRun {
+        RecordedRun {
+            dir: PathBuf::from("r"),
+            population: gens[0].0.len(),
+            frame_budget: 0,
+            frames_per_generation: fpg,
+            generations: gens
+                .into_iter()
+                .enumerate()
+                .map(|(g, (t, v))| Generation {
+                    generation: g as u64,
+                    train: t.into_iter().map(|s| Job::new(s, 100)).collect(),
+                    validate: v.into_iter().map(|s| Job::new(s, 100)).collect(),
+                })
+                .collect(),
+            final_jobs: Vec::new(),
+        }
+    }
+
+    const S: PlanOptions = PlanOptions { generations: 6 };
+
+    #[test]
+    fn one_run_on_two_threads_waits_at_the_validate_barrier() {
+        // Train [3, 1, 1, 1], validate [2] on 2 threads. List scheduling:
+        //   t=0: thread 0 takes job 0 (0-3), thread 1 job 1 (0-1);
+        //   t=1: thread 1 job 2 (1-2); t=2: thread 1 job 3 (2-3): train ends at 3.
+        //   t=3: thread 0 takes the validate job (3-5); thread 1 waits 3-5.
+        // Every generation: 5 s, 8 busy thread-s of 10, no idle at the train barrier,
+        // 2 idle thread-s at the validate barrier = 1 s of the 2-thread pool; frames:
+        // 5 jobs x 100 per 5 s per 2 threads = 50 frames/s per thread.
+        let r = run(vec![(vec![3.0, 1.0, 1.0, 1.0], vec![2.0])], 500.0);
+        let s = simulate(&[r], 2, 1, S);
+        assert!((s.busy - 0.8).abs() < 1e-12, "{s:?}");
+        assert!((s.idle - 0.2).abs() < 1e-12, "{s:?}");
+        assert_eq!(s.generation_seconds, vec![5.0]);
+        assert!(s.idle_train_barrier_seconds.abs() < 1e-12, "{s:?}");
+        assert!(
+            (s.idle_validate_barrier_seconds - 1.0).abs() < 1e-12,
+            "{s:?}"
+        );
+        assert!((s.frames_per_core_second - 50.0).abs() < 1e-9, "{s:?}");
+    }
+
+    #[test]
+    fn a_second_run_fills_the_barriers() {
+        // The same generation, two runs in flight on 2 threads, taken in turn:
+        //   t=0: thread 0 takes run 0's job 0 (0-3), thread 1 run 1's job 0 (0-3);
+        //   t=3: jobs 1 (3-4) of both; t=4: jobs 2 (4-5); t=5: jobs 3 (5-6): both
+        //   train batches end at 6; t=6: both validate jobs (6-8).
+        // A generation takes 8 s for each run and the pool is never idle: 100 % busy.
+        let r = run(vec![(vec![3.0, 1.0, 1.0, 1.0], vec![2.0])], 500.0);
+        let s = simulate(&[r], 2, 2, S);
+        assert!((s.busy - 1.0).abs() < 1e-12, "{s:?}");
+        assert_eq!(s.generation_seconds, vec![8.0, 8.0]);
+        assert_eq!(s.idle_validate_barrier_seconds, 0.0);
+    }
+
+    #[test]
+    fn a_long_job_leaves_the_pool_idle_at_the_train_barrier() {
+        // Train [4, 1, 1, 1, 1] on 4 threads, no validation:
+        //   t=0: threads 0-3 take jobs 0-3 (job 0 0-4, the others 0-1);
+        //   t=1: thread 1 takes job 4 (1-2); threads 2, 3 wait 1-4 (the train barrier);
+        //   t=2: thread 1 waits 2-4. Train ends at 4, which starts the next generation.
+        // Per generation: 4 s; busy 8 of 16 thread-s = 50 %; idle 3 + 3 + 2 = 8
+        // thread-s at the train barrier = 2 s of the 4-thread pool; none at validation.
+        let r = run(vec![(vec![4.0, 1.0, 1.0, 1.0, 1.0], vec![])], 500.0);
+        let s = simulate(std::slice::from_ref(&r), 4, 1, S);
+        assert!((s.busy - 0.5).abs() < 1e-12, "{s:?}");
+        assert_eq!(s.generation_seconds, vec![4.0]);
+        assert!((s.idle_train_barrier_seconds - 2.0).abs() < 1e-12, "{s:?}");
+        assert_eq!(s.idle_validate_barrier_seconds, 0.0);
+        // A run of 10 generations' frames (5,000 at 500 a generation) takes 10 x 4 s;
+        // its final evaluation [3, 3, 3] on its 4 threads adds 3 s; a study of 3 such
+        // runs one at a time takes 3 x 43 s.
+        let mut r = r;
+        r.final_jobs = vec![Job::new(3.0, 10); 3];
+        let plan = cluster_plan(&[r], &[(4, 1)], 5000, 3);
+        assert!((plan.rows[0].run_seconds - 43.0).abs() < 1e-9, "{plan:?}");
+        assert!(
+            (plan.rows[0].study_seconds - 129.0).abs() < 1e-9,
+            "{plan:?}"
+        );
+    }
+
+    #[test]
+    fn the_study_goes_in_waves_of_k_with_the_rest_last() {
+        // Train [1, 1] on 2 threads, no validation: a generation is 1 s whatever K
+        // (K = 2: two runs share the 2 threads, one job each at a time: 2 s per
+        // generation). Budget = 3 generations. K = 2, 3 runs: one wave of two runs
+        // (3 x 2 s = 6 s), then the last run alone (3 x 1 s = 3 s): 9 s.
+        let r = run(vec![(vec![1.0, 1.0], vec![])], 100.0);
+        let plan = cluster_plan(&[r], &[(2, 1), (2, 2)], 300, 3);
+        assert!((plan.rows[0].run_seconds - 3.0).abs() < 1e-9, "{plan:?}");
+        assert!((plan.rows[0].study_seconds - 9.0).abs() < 1e-9, "{plan:?}");
+        assert!(
+            (plan.rows[1].generation_seconds - 2.0).abs() < 1e-9,
+            "{plan:?}"
+        );
+        assert!((plan.rows[1].study_seconds - 9.0).abs() < 1e-9, "{plan:?}");
+    }
+
+    #[test]
+    fn busy_and_idle_add_up_on_mixed_recordings() {
+        // Two recorded runs of unequal generations, 3 runs in flight on 5 threads: the
+        // idle thread-seconds plus the busy ones fill the window (a thread is always
+        // playing a job or waiting at a barrier), and the pool is neither always busy
+        // nor always idle.
+        let a = run(
+            vec![
+                (vec![2.0, 0.5, 0.5, 3.0, 1.0], vec![1.5, 1.5]),
+                (vec![1.0, 1.0, 4.0, 1.0, 0.2], vec![2.5]),
+            ],
+            400.0,
+        );
+        let b = run(vec![(vec![0.3; 5], vec![0.9, 0.1])], 300.0);
+        let s = simulate(&[a, b], 5, 3, S);
+        assert!(s.busy > 0.0 && s.busy < 1.0, "{s:?}");
+        assert!((s.busy + s.idle - 1.0).abs() < 1e-9, "{s:?}");
+        assert_eq!(s.generation_seconds.len(), 3);
+        assert!(s.generation_seconds.iter().all(|g| *g > 0.0));
+    }
+
+    #[test]
+    fn pick_concurrency_covers_the_threads_with_train_jobs() {
+        // 16 x 720 / 1000 = 11.52 -> 12 runs.
+        let (k, why) = pick_concurrency(720, 1000, 120);
+        assert_eq!(k, 12, "{why}");
+        assert!(
+            why.contains("720 threads") && !why.contains("bounded"),
+            "{why}"
+        );
+        // Bounded by the runs left.
+        let (k, why) = pick_concurrency(3000, 1000, 5);
+        assert_eq!(k, 5);
+        assert!(why.contains("bounded by the 5 run(s) left"), "{why}");
+        // 16 x 64 / 1000 = 1.02 -> 2; a small pool of a large population: 1.
+        assert_eq!(pick_concurrency(64, 1000, 120).0, 2);
+        assert_eq!(pick_concurrency(2, 1000, 120).0, 1);
+        // No live threads, no runs left, population 0: never below 1.
+        assert_eq!(pick_concurrency(0, 1000, 120).0, 1);
+        assert_eq!(pick_concurrency(720, 1000, 0).0, 1);
+        assert_eq!(pick_concurrency(4, 0, 10).0, 10);
+    }
+
+    #[test]
+    fn jobs_csv_is_parsed_in_job_order_and_checked() {
+        let p = Path::new("jobs.csv");
+        // Rows out of order; a worker name with a comma in it ("my,worker").
+        let text = format!(
+            "{JOBS_HEADER}\n0,train,1,1,10,w,5.0,6.5\n0,train,0,1,20,my,worker,1.0,3.0\n\
+             0,validate,0,8,80,w,4.0,5.0\n1,train,0,1,5,w,7,7.25\n9,final,0,1,3,w,9,10\n"
+        );
+        let (gens, fin) = parse_jobs(p, &text).unwrap();
+        assert_eq!(gens.len(), 2);
+        assert_eq!(gens[0].train, vec![Job::new(2.0, 20), Job::new(1.5, 10)]);
+        assert_eq!(gens[0].validate, vec![Job::new(1.0, 80)]);
+        assert_eq!(gens[1].train, vec![Job::new(0.25, 5)]);
+        assert!(gens[1].validate.is_empty());
+        assert_eq!(fin, vec![Job::new(1.0, 3)]);
+        for (bad, want) in [
+            ("generation,phase\n", "expected `generation,phase,job"),
+            ("0,train,0,1,10,w,2,1\n", "before start"),
+            (
+                "0,train,0,1,10,w,1,2\n0,train,0,1,10,w,1,2\n",
+                "listed twice",
+            ),
+            ("0,train,1,1,10,w,1,2\n", "has no job 0"),
+            ("0,test,0,1,10,w,1,2\n", "phase"),
+            ("0,validate,0,1,10,w,1,2\n", "no train jobs"),
+            ("0,train,x,1,10,w,1,2\n", "line 2: job"),
+        ] {
+            let text = if bad.starts_with("generation") {
+                bad.to_string()
+            } else {
+                format!("{JOBS_HEADER}\n{bad}")
+            };
+            let e = parse_jobs(p, &text).unwrap_err().to_string();
+            assert!(e.contains(want) && !e.contains('\n'), "{bad}: {e}");
+        }
+    }
+
+    #[test]
+    fn makespan_is_list_scheduling() {
+        // [3, 1, 1, 1] on 2 threads: 0-3 | 0-1, 1-2, 2-3 -> 3; on 1 thread: 6.
+        let jobs: Vec<Job> = [3.0, 1.0, 1.0, 1.0].map(|s| Job::new(s, 1)).to_vec();
+        assert_eq!(makespan(&jobs, 2), 3.0);
+        assert_eq!(makespan(&jobs, 1), 6.0);
+        assert_eq!(makespan(&[], 4), 0.0);
+    }
+}

@@ -1,0 +1,196 @@
+//! `deepga cluster-plan` on run folders with a synthetic `jobs.csv`, whose answers are
+//! worked out by hand in the comments.
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const BIN: &str = env!("CARGO_BIN_EXE_deepga");
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("deepga-cluster-plan-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn deepga(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(BIN).args(args).output().unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// A run folder of population 4 and budget 5,000 frames whose two recorded generations
+/// are each train jobs of [3, 1, 1, 1] s and one validate job of 2 s, 100 frames each
+/// (500 frames a generation, as its log.csv says).
+fn run_folder(dir: &Path) {
+    std::fs::create_dir_all(dir).unwrap();
+    std::fs::write(
+        dir.join("config.toml"),
+        "seed = 1\n[env]\ngame = \"frostbite\"\n[net]\narch = \"small\"\n[ga]\npopulation = 4\nframe_budget = 5000\n",
+    )
+    .unwrap();
+    std::fs::write(
+        dir.join("log.csv"),
+        "generation,frames,elite_validation_mean,elite_individual,elite_mutations,train_best,train_mean,train_median,wall_seconds,frames_per_second\n\
+         0,500,1,0,1,1,1,1,5.0,100\n1,1000,1,0,1,1,1,1,5.0,100\n",
+    )
+    .unwrap();
+    let mut jobs = String::from("generation,phase,job,episodes,frames,worker,start,end\n");
+    for g in 0..2 {
+        let t = 1_700_000_000.0 + 10.0 * g as f64;
+        for (j, d) in [3.0, 1.0, 1.0, 1.0].iter().enumerate() {
+            jobs.push_str(&format!(
+                "{g},train,{j},1,100,local/0,{t:.6},{:.6}\n",
+                t + d
+            ));
+        }
+        jobs.push_str(&format!(
+            "{g},validate,0,2,100,local/1,{:.6},{:.6}\n",
+            t + 3.0,
+            t + 5.0
+        ));
+    }
+    std::fs::write(dir.join("jobs.csv"), jobs).unwrap();
+}
+
+#[test]
+fn the_table_replays_the_recorded_jobs() {
+    let d = tmp("table");
+    let run = d.join("run");
+    run_folder(&run);
+    let out = d.join("out");
+    let (r, o) = (run.display().to_string(), out.display().to_string());
+    let (ok, stdout, stderr) = deepga(&[
+        "cluster-plan",
+        &r,
+        "--workers",
+        "2",
+        "--concurrent",
+        "1,2",
+        "--budget",
+        "5000",
+        "--out",
+        &o,
+    ]);
+    assert!(ok, "{stderr}");
+    let csv = std::fs::read_to_string(out.join("cluster-plan.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().collect();
+    assert_eq!(
+        rows[0],
+        "workers,concurrent,picked,busy,idle_train_barrier_seconds,idle_validate_barrier_seconds,generation_seconds,frames_per_core_second,run_seconds,study_seconds"
+    );
+    // K = 1 on 2 threads: train 0-3 | 0-1, 1-2, 2-3; validate 3-5 while the other
+    // thread waits: a generation takes 5 s, 8 of 10 thread-seconds busy, no idle at
+    // the train barrier, 2 thread-s = 1 s of the pool at the validate barrier, 500
+    // frames / 5 s / 2 threads = 50 frames/s per thread. 5,000 frames = 10 generations
+    // = 50 s a run; the chapter-7 study's 120 runs one at a time: 6,000 s.
+    assert_eq!(
+        rows[1], "2,1,false,0.8000,0.000,1.000,5.000,50.0,50,6000",
+        "{csv}"
+    );
+    // K = 2: both runs' train jobs in turn on the two threads (0-3, 3-4, 4-5, 5-6),
+    // then both validate jobs (6-8): 8 s a generation, never idle, 1,000 frames / 8 s
+    // / 2 = 62.5 frames/s per thread; 80 s a run; 60 waves of 2: 4,800 s.
+    assert_eq!(
+        rows[2], "2,2,false,1.0000,0.000,0.000,8.000,62.5,80,4800",
+        "{csv}"
+    );
+    // The K `deepga study` picks, ceil(16 x 2 / 4) = 8, is added and marked.
+    assert!(rows[3].starts_with("2,8,true,"), "{csv}");
+    assert_eq!(rows.len(), 4, "{csv}");
+    assert!(stdout.contains("8*"), "{stdout}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("cluster-plan.json")).unwrap())
+            .unwrap();
+    assert_eq!(json["budget"], 5000);
+    assert_eq!(json["study_runs"], 120);
+    assert_eq!(json["rows"][0]["generation_seconds"], 5.0);
+
+    // The output is never overwritten: a second run is refused, naming the file.
+    let before = csv.clone();
+    let (ok, _, stderr) = deepga(&["cluster-plan", &r, "--workers", "2", "--out", &o]);
+    assert!(!ok);
+    assert!(
+        stderr.contains("cluster-plan.csv already exists"),
+        "{stderr}"
+    );
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    assert_eq!(
+        std::fs::read_to_string(out.join("cluster-plan.csv")).unwrap(),
+        before
+    );
+
+    // `--budget config` is the folder's ga.frame_budget (5,000 here), and `--plan`
+    // counts a plan's runs: 2 games x 1 variant x 3 seeds = 6 runs, 6 x 50 s at K = 1.
+    let plan = d.join("plan.toml");
+    std::fs::write(
+        &plan,
+        "results = \"r\"\ngames = [\"frostbite\", \"breakout\"]\nseeds = [1, 2, 3]\n[[variant]]\nname = \"standard\"\n",
+    )
+    .unwrap();
+    let o2 = d.join("out2").display().to_string();
+    let p = plan.display().to_string();
+    let (ok, _, stderr) = deepga(&[
+        "cluster-plan",
+        &r,
+        "--workers",
+        "2",
+        "--concurrent",
+        "1",
+        "--budget",
+        "config",
+        "--plan",
+        &p,
+        "--out",
+        &o2,
+    ]);
+    assert!(ok, "{stderr}");
+    let csv = std::fs::read_to_string(d.join("out2/cluster-plan.csv")).unwrap();
+    assert!(csv.lines().nth(1).unwrap().ends_with(",50,300"), "{csv}");
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn bad_input_is_one_line_naming_the_fix() {
+    let d = tmp("bad");
+    let run = d.join("run");
+    run_folder(&run);
+    let r = run.display().to_string();
+    let o = d.join("out").display().to_string();
+    let empty = d.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let e = empty.display().to_string();
+    for (args, want) in [
+        (vec!["cluster-plan", &e, "--out", &o], "jobs.csv: missing"),
+        (
+            vec!["cluster-plan", &r, "--workers", "0", "--out", &o],
+            "--workers 0",
+        ),
+        (
+            vec!["cluster-plan", &r, "--concurrent", "0", "--out", &o],
+            "--concurrent 0",
+        ),
+        (
+            vec!["cluster-plan", &r, "--budget", "lots", "--out", &o],
+            "--budget \"lots\"",
+        ),
+    ] {
+        let (ok, _, stderr) = deepga(&args);
+        assert!(!ok, "{args:?}");
+        assert!(stderr.contains(want), "{args:?}: {stderr}");
+        assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    }
+    // A malformed jobs.csv names the file and the line.
+    std::fs::write(
+        run.join("jobs.csv"),
+        "generation,phase,job,episodes,frames,worker,start,end\n0,train,0,1,100,w,5,4\n",
+    )
+    .unwrap();
+    let (ok, _, stderr) = deepga(&["cluster-plan", &r, "--out", &o]);
+    assert!(!ok);
+    assert!(stderr.contains("jobs.csv: line 2: end"), "{stderr}");
+    assert!(!d.join("out").exists(), "nothing written");
+    let _ = std::fs::remove_dir_all(&d);
+}
