@@ -1,5 +1,6 @@
 //! `deepga study PLAN.toml`: a plan of runs (games x variants x seeds) expanded into run
-//! folders under one results tree, run one after another, then tabulated and plotted.
+//! folders under one results tree, run one after another (or K at a time with
+//! `--concurrent K`, see [`run_study`]), then tabulated and plotted.
 //!
 //! A plan (`configs/chapter7/study.toml` is the thesis' chapter 7):
 //!
@@ -41,6 +42,8 @@ use crate::ga::run::{load_state, resume, train, RunError, RunOptions};
 use crate::report::{self, ReportError, TableReport};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
 
 /// Errors of a study; each displays as one line naming the file and the fix.
 #[derive(Debug, thiserror::Error)]
@@ -69,6 +72,8 @@ pub enum StudyError {
     Run { dir: PathBuf, source: Box<RunError> },
     #[error(transparent)]
     Report(#[from] ReportError),
+    #[error("cannot start a thread for a run: {0}; run fewer at once (--concurrent)")]
+    Spawn(String),
     #[error("cannot clear the old report file {}: {source}", .path.display())]
     Clear {
         path: PathBuf,
@@ -328,29 +333,99 @@ impl StudyReport {
     }
 }
 
-/// Runs a plan: every run in plan order (`on_run` is told each one before it starts),
-/// then the table and the plots over the results tree. A stop request (Ctrl-C) ends
-/// the study after the current run's checkpoint, without the report.
+/// Runs a plan: its runs in plan order, `concurrent` of them in flight at once (each
+/// on its own thread of this process, through [`run_one`]; the rest queued), then the
+/// table and the plots over the results tree. `on_run` is told each run as it leaves
+/// the queue (in plan order). A stop request (Ctrl-C) ends every run in flight after
+/// its current generation's checkpoint and starts no other, without the report; so
+/// does a run that fails, whose error is then returned once the others have stopped.
+///
+/// Locally (`opts.cluster` is `None`) runs in flight split their threads: with K runs
+/// at once, slot `s` of K gets `T / K` threads (one more for the first `T % K` slots,
+/// at least one), where T is the run's `ga.threads` (0 = one per core). A run's results
+/// never depend on its thread count, so the study equals the sequential one. On a
+/// cluster each run in flight gets its own evaluator on the workers, as
+/// `deepga train --redis` does.
 pub fn run_study(
     plan: &Plan,
     plan_path: &Path,
     opts: &RunOptions,
-    mut on_run: impl FnMut(usize, usize, &PlannedRun, Action),
+    concurrent: usize,
+    on_run: impl FnMut(usize, usize, &PlannedRun, Action) + Send,
 ) -> Result<StudyReport, StudyError> {
     let planned = expand(plan, plan_path)?;
     // Check every existing folder before spending any time.
     let actions: Vec<Action> = planned.iter().map(action).collect::<Result<_, _>>()?;
-    let mut done = Vec::new();
     let n = planned.len();
-    for (i, (run, act)) in planned.into_iter().zip(actions).enumerate() {
-        if crate::ga::stop_requested() {
-            return Ok(StudyReport::stopped(done));
+    let k = concurrent.clamp(1, n.max(1));
+    let queue = Mutex::new((planned.into_iter().zip(actions).enumerate(), on_run));
+    let done: Mutex<Vec<(usize, PlannedRun, Action)>> = Mutex::new(Vec::new());
+    let first_error: Mutex<Option<StudyError>> = Mutex::new(None);
+    // Set by a failed run: the others stop after their checkpoints.
+    let failed = Arc::new(AtomicBool::new(false));
+    let stopping = || crate::ga::stop_requested() || failed.load(Ordering::SeqCst);
+    std::thread::scope(|s| {
+        for slot in 0..k {
+            let (queue, done, first_error, failed) = (&queue, &done, &first_error, &failed);
+            let stopping = &stopping;
+            // The main thread's stack size, not a spawned thread's 2 MiB default.
+            let builder = std::thread::Builder::new()
+                .name(format!("study-{slot}"))
+                .stack_size(8 << 20);
+            let spawned = builder.spawn_scoped(s, move || loop {
+                // Taken and announced under one lock, so the queue leaves in plan order.
+                let next = {
+                    let Ok(mut q) = queue.lock() else { return };
+                    if stopping() {
+                        return;
+                    }
+                    let (iter, on_run) = &mut *q;
+                    let Some((i, (run, act))) = iter.next() else {
+                        return;
+                    };
+                    on_run(i, n, &run, act);
+                    (i, run, act)
+                };
+                let (i, run, act) = next;
+                let mut o = opts.clone();
+                o.stop = Some(failed.clone());
+                if o.cluster.is_none() && k > 1 {
+                    o.threads = Some(slot_threads(
+                        resolve_threads(run.config.ga.threads),
+                        k,
+                        slot,
+                    ));
+                }
+                match run_one(&run, act, &o) {
+                    Ok(()) => {
+                        if let Ok(mut d) = done.lock() {
+                            d.push((i, run, act));
+                        }
+                    }
+                    Err(e) => {
+                        failed.store(true, Ordering::SeqCst);
+                        if let Ok(mut f) = first_error.lock() {
+                            f.get_or_insert(e);
+                        }
+                        return;
+                    }
+                }
+            });
+            if let Err(e) = spawned {
+                failed.store(true, Ordering::SeqCst);
+                if let Ok(mut f) = first_error.lock() {
+                    f.get_or_insert(StudyError::Spawn(e.to_string()));
+                }
+            }
         }
-        on_run(i, n, &run, act);
-        run_one(&run, act, opts)?;
-        done.push((run, act));
+    });
+    if let Some(e) = first_error.into_inner().ok().flatten() {
+        return Err(e);
     }
-    if crate::ga::stop_requested() {
+    let mut done = done.into_inner().unwrap_or_default();
+    done.sort_by_key(|(i, _, _)| *i);
+    let done: Vec<(PlannedRun, Action)> = done.into_iter().map(|(_, r, a)| (r, a)).collect();
+    if crate::ga::stop_requested() || done.len() < n {
         return Ok(StudyReport::stopped(done));
     }
     let out = plan.results.join("report");
@@ -363,6 +438,23 @@ pub fn run_study(
         table: Some(table),
         charts,
     })
+}
+
+/// A config's `ga.threads` as a count (0 = one per core).
+fn resolve_threads(threads: usize) -> usize {
+    if threads > 0 {
+        return threads;
+    }
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+}
+
+/// The threads of slot `slot` when `k` runs share `total`: `total / k`, one more for
+/// the first `total % k` slots, at least one (more runs than threads oversubscribe).
+pub fn slot_threads(total: usize, k: usize, slot: usize) -> usize {
+    let k = k.max(1);
+    (total / k + usize::from(slot < total % k)).max(1)
 }
 
 /// Removes the files a previous study report wrote (`table.csv`, `table.md`, `*.png`).

@@ -168,3 +168,190 @@ fn bad_plans_are_refused_with_the_problem_named() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// What must be equal between two studies' runs: the log without its timing columns,
+/// every generation's elite file (seed chain and scores), `eval.json` without its
+/// elite's path.
+fn outcome(dir: &Path) -> (Vec<String>, Vec<String>, serde_json::Value) {
+    let log = std::fs::read_to_string(dir.join("log.csv"))
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .lines()
+        .map(|l| l.split(',').take(8).collect::<Vec<_>>().join(","))
+        .collect();
+    let mut elites: Vec<PathBuf> = std::fs::read_dir(dir.join("elites"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    elites.sort();
+    let elites = elites
+        .iter()
+        .map(|p| std::fs::read_to_string(p).unwrap())
+        .collect();
+    let mut eval: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("eval.json")).unwrap()).unwrap();
+    eval["elite"] = serde_json::Value::Null;
+    (log, elites, eval)
+}
+
+/// A plan of 4 tiny runs (frostbite and breakout, seeds 1 and 2, the standard net) of
+/// `generations` generations each, 2 threads per run.
+fn four_runs(dir: &Path, generations: u64) -> (PathBuf, Vec<PathBuf>) {
+    let set: Vec<String> = SET
+        .iter()
+        .map(|s| {
+            s.replace(
+                "ga.max_generations=2",
+                &format!("ga.max_generations={generations}"),
+            )
+        })
+        .map(|s| format!("{s:?}"))
+        .collect();
+    let results = dir.join("results");
+    let plan = format!(
+        "results = {:?}\ngames = [\"frostbite\", \"breakout\"]\nseeds = [1, 2]\nset = [{}]\n\n[[variant]]\nname = \"standard\"\n",
+        results.display().to_string(),
+        set.join(", ")
+    );
+    let path = dir.join("plan.toml");
+    std::fs::write(&path, plan).unwrap();
+    let runs = ["frostbite", "breakout"]
+        .iter()
+        .flat_map(|g| {
+            let results = results.clone();
+            [1, 2].map(move |s| results.join(format!("{g}/standard/{g}-standard-seed-{s}")))
+        })
+        .collect();
+    (path, runs)
+}
+
+fn log_rows(run: &Path) -> usize {
+    std::fs::read_to_string(run.join("log.csv"))
+        .map(|s| s.lines().count().saturating_sub(1))
+        .unwrap_or(0)
+}
+
+fn wait_for(what: &str, child: &mut std::process::Child, mut done: impl FnMut() -> bool) {
+    let t = std::time::Instant::now();
+    while !done() {
+        if let Ok(Some(status)) = child.try_wait() {
+            panic!("the study ended ({status}) before {what}");
+        }
+        assert!(
+            t.elapsed() < std::time::Duration::from_secs(300),
+            "timed out waiting for {what}"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+}
+
+#[test]
+fn a_concurrent_study_equals_the_sequential_one_through_ctrl_c_and_sigkill() {
+    let gens = 6;
+    // The reference: one run after another.
+    let seq = tmp("seq");
+    let (plan, seq_runs) = four_runs(&seq, gens);
+    let (ok, text) = deepga(&["study", "--quiet", &plan.display().to_string()]);
+    assert!(ok, "{text}");
+    assert!(text.contains("study: 1 run(s) at a time"), "{text}");
+
+    // Two at a time: each run gets 1 of its 2 threads.
+    let con = tmp("con");
+    let (plan, con_runs) = four_runs(&con, gens);
+    let p = plan.display().to_string();
+    let (ok, text) = deepga(&["study", "--quiet", "--concurrent", "2", &p]);
+    assert!(ok, "{text}");
+    assert!(
+        text.contains("study: 2 run(s) at a time: --concurrent 2"),
+        "{text}"
+    );
+    assert_eq!(text.matches(" | 1 threads | ").count(), 4, "{text}");
+    assert!(con.join("results/report/table.csv").is_file());
+    for (a, b) in seq_runs.iter().zip(&con_runs) {
+        assert_eq!(outcome(a), outcome(b), "{}", b.display());
+    }
+
+    // Ctrl-C with two runs in flight stops both after their checkpoints and starts no
+    // other; SIGKILL later; the same command then finishes the study, equal to the
+    // sequential one.
+    let int = tmp("int");
+    let (plan, int_runs) = four_runs(&int, gens);
+    let p = plan.display().to_string();
+    let spawn = || {
+        Command::new(env!("CARGO_BIN_EXE_deepga"))
+            .args(["study", "--quiet", "--concurrent", "2", &p])
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let mut child = spawn();
+    wait_for("a generation of both runs in flight", &mut child, || {
+        log_rows(&int_runs[0]) >= 1 && log_rows(&int_runs[1]) >= 1
+    });
+    let sent = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+    let out = child.wait_with_output().unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "{text}");
+    assert!(text.contains("study stopped after"), "{text}");
+    for run in &int_runs[..2] {
+        assert!(run.join("checkpoint.json").is_file(), "{}", run.display());
+        assert!(!run.join("eval.json").exists(), "{}: {text}", run.display());
+        let rows = log_rows(run);
+        assert!(
+            (1..gens as usize).contains(&rows),
+            "{}: {rows} rows",
+            run.display()
+        );
+    }
+    assert!(!int_runs[2].exists() && !int_runs[3].exists(), "{text}");
+
+    let mut child = spawn();
+    let before = log_rows(&int_runs[0]);
+    wait_for("another generation", &mut child, || {
+        log_rows(&int_runs[0]) > before
+    });
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let (ok, text) = deepga(&["study", "--quiet", "--concurrent", "2", &p]);
+    assert!(ok, "{text}");
+    assert!(text.contains(": resuming ("), "{text}");
+    for (a, b) in seq_runs.iter().zip(&int_runs) {
+        assert_eq!(outcome(a), outcome(b), "{}", b.display());
+    }
+    // The table names each game's best run folder: the same runs, under each study.
+    let table = |d: &Path| {
+        std::fs::read_to_string(d.join("results/report/table.csv"))
+            .unwrap()
+            .replace(&d.display().to_string(), "STUDY")
+    };
+    assert_eq!(table(&seq), table(&int));
+    for d in [seq, con, int] {
+        let _ = std::fs::remove_dir_all(&d);
+    }
+}
+
+#[test]
+fn concurrent_zero_is_refused() {
+    let dir = tmp("zero");
+    let (plan, _) = four_runs(&dir, 1);
+    let (ok, text) = deepga(&[
+        "study",
+        "--quiet",
+        "--concurrent",
+        "0",
+        &plan.display().to_string(),
+    ]);
+    assert!(!ok);
+    assert!(text.contains("--concurrent 0"), "{text}");
+    assert_eq!(text.trim().lines().count(), 1, "{text}");
+    assert!(!dir.join("results").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -139,6 +139,11 @@ pub enum Cmd {
         /// Hide progress bars.
         #[arg(long)]
         quiet: bool,
+        /// Runs in flight at once, the rest queued (locally they split the threads).
+        /// Default: 1 locally; with --redis, picked from the live worker threads and
+        /// the population (printed with the reason).
+        #[arg(long, value_name = "K")]
+        concurrent: Option<usize>,
         #[command(flatten)]
         cluster: train::ClusterArgs,
     },
@@ -323,8 +328,9 @@ pub fn run() -> Result<ExitCode> {
         Cmd::Study {
             plan,
             quiet,
+            concurrent,
             cluster,
-        } => train::study(&plan, quiet, &cluster)?,
+        } => train::study(&plan, quiet, concurrent, &cluster)?,
         Cmd::ClusterPlan {
             run_dirs,
             workers,

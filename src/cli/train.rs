@@ -1,8 +1,9 @@
 //! `deepga train`, `deepga resume` and `deepga study`.
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use deepga::cluster::ClusterOptions;
 use deepga::config::{Config, DEFAULT_CONFIG};
 use deepga::ga::run::RunOptions;
+use indicatif::{MultiProgress, ProgressDrawTarget};
 use std::path::{Path, PathBuf};
 
 /// Where a run evaluates: `--redis URL` and `--claim-timeout SECONDS`.
@@ -59,6 +60,7 @@ pub fn train(
         quiet,
         stop_after,
         cluster: cluster.options()?,
+        ..Default::default()
     };
     install_ctrlc();
     let dir = deepga::ga::run::train(cfg, out, run_dir.as_deref(), &opts)?;
@@ -77,25 +79,48 @@ pub fn resume(
         quiet,
         stop_after,
         cluster: cluster.options()?,
+        ..Default::default()
     };
     install_ctrlc();
     deepga::ga::run::resume(run_dir, &opts)
         .with_context(|| format!("resuming {}", run_dir.display()))
 }
 
-/// Runs a study plan one run after another, then prints its table.
-pub fn study(plan_path: &Path, quiet: bool, cluster: &ClusterArgs) -> Result<()> {
+/// Runs a study plan, `--concurrent K` runs at a time (see [`concurrency`]), then prints
+/// its table.
+pub fn study(
+    plan_path: &Path,
+    quiet: bool,
+    concurrent: Option<usize>,
+    cluster: &ClusterArgs,
+) -> Result<()> {
     let plan = deepga::study::load_plan(plan_path)?;
+    let multi = MultiProgress::new();
+    if quiet {
+        multi.set_draw_target(ProgressDrawTarget::hidden());
+    }
     // Each run is evaluated locally, or on the cluster's workers with `--redis`
     // (`ga::run::train` / `resume`, called for each run by `study::run_one`).
-    let opts = RunOptions {
+    let mut opts = RunOptions {
         quiet,
         stop_after: None,
         cluster: cluster.options()?,
+        ..Default::default()
     };
+    // A bad plan or a changed run folder is its one-line error before anything else.
+    for run in deepga::study::expand(&plan, plan_path)? {
+        deepga::study::action(&run)?;
+    }
+    let (k, reason) = concurrency(&plan, plan_path, concurrent, opts.cluster.as_ref())?;
+    println!("study: {k} run(s) at a time: {reason}");
+    if k > 1 {
+        // One terminal for K runs: their bars and lines share one MultiProgress, each
+        // prefixed with its run's folder name.
+        opts.progress = Some(multi.clone());
+    }
     install_ctrlc();
-    let rep = deepga::study::run_study(&plan, plan_path, &opts, |i, n, run, act| {
-        println!(
+    let rep = deepga::study::run_study(&plan, plan_path, &opts, k, |i, n, run, act| {
+        let line = format!(
             "study [{}/{n}] {} {} seed {}: {} ({})",
             i + 1,
             run.game,
@@ -104,6 +129,11 @@ pub fn study(plan_path: &Path, quiet: bool, cluster: &ClusterArgs) -> Result<()>
             act.label(),
             run.dir.display()
         );
+        if multi.is_hidden() || k == 1 {
+            println!("{line}");
+        } else {
+            let _ = multi.println(line);
+        }
     })?;
     if rep.stopped {
         println!(
@@ -120,6 +150,63 @@ pub fn study(plan_path: &Path, quiet: bool, cluster: &ClusterArgs) -> Result<()>
         println!("wrote {}", p.display());
     }
     Ok(())
+}
+
+/// K, the runs in flight, and why: `--concurrent K` as given; otherwise 1 locally, and
+/// on a cluster [`deepga::report::plan::pick_concurrency`] of the live worker threads,
+/// the population of the first run left and the runs left.
+fn concurrency(
+    plan: &deepga::study::Plan,
+    plan_path: &Path,
+    concurrent: Option<usize>,
+    cluster: Option<&ClusterOptions>,
+) -> Result<(usize, String)> {
+    let threads = |k: usize| {
+        if cluster.is_none() && k > 1 {
+            ", locally the runs in flight split each run's ga.threads"
+        } else {
+            ""
+        }
+    };
+    match (concurrent, cluster) {
+        (Some(0), _) => bail!("--concurrent 0: give at least 1 run in flight"),
+        (Some(k), _) => Ok((k, format!("--concurrent {k}{}", threads(k)))),
+        (None, None) => Ok((
+            1,
+            "a local study runs one at a time unless --concurrent K is given".into(),
+        )),
+        (None, Some(c)) => {
+            let runs = deepga::study::expand(plan, plan_path)?;
+            let mut left = Vec::new();
+            for r in &runs {
+                if deepga::study::action(r)? != deepga::study::Action::Skip {
+                    left.push(r);
+                }
+            }
+            let population = left.first().map(|r| r.config.ga.population).unwrap_or(1);
+            match live_worker_threads(c) {
+                Some(w) => Ok(deepga::report::plan::pick_concurrency(
+                    w,
+                    population,
+                    left.len(),
+                )),
+                None => Ok((
+                    1,
+                    "this build cannot count the live worker threads: pass --concurrent K".into(),
+                )),
+            }
+        }
+    }
+}
+
+/// The worker threads serving the Redis of `c` right now, when known.
+///
+/// Not known yet: the shared pool of issue 21 (branch issue21-pool) adds
+/// `deepga::cluster::live_threads(url)`, which goes here once it is merged; until then
+/// a study without --concurrent runs one run at a time on a cluster (two runs cannot
+/// share one Redis before that pool exists).
+fn live_worker_threads(_c: &ClusterOptions) -> Option<usize> {
+    None
 }
 
 /// Ctrl-C stops after the current generation's checkpoint; a second one exits at once.

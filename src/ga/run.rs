@@ -24,6 +24,8 @@ use crate::output::{
 };
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 
 /// Errors of a training run; each displays as one line naming the file and the fix.
 #[derive(Debug, thiserror::Error)]
@@ -57,6 +59,24 @@ pub struct RunOptions {
     pub stop_after: Option<u64>,
     /// Evaluate on the workers of a Redis cluster instead of this machine's threads.
     pub cluster: Option<ClusterOptions>,
+    /// Local threads of this invocation instead of the config's `ga.threads` (a study
+    /// running several runs at once splits its threads between them). It never changes
+    /// a result, and `config.toml` keeps the config's value.
+    pub threads: Option<usize>,
+    /// Stops the run after the current generation's checkpoint when set, as Ctrl-C does
+    /// (a study stops its other runs so when one of them fails).
+    pub stop: Option<Arc<AtomicBool>>,
+    /// The progress bars' home when several runs share one terminal: each run's bars
+    /// and lines are then prefixed with its folder's name (default: a run's own).
+    pub progress: Option<MultiProgress>,
+}
+
+impl RunOptions {
+    /// Whether this run should stop after its current generation: Ctrl-C, or
+    /// [`RunOptions::stop`].
+    pub fn stopping(&self) -> bool {
+        stop_requested() || self.stop.as_ref().is_some_and(|s| s.load(Ordering::SeqCst))
+    }
 }
 
 /// The evaluator a run uses: this machine's threads, or the cluster's workers.
@@ -65,7 +85,7 @@ fn evaluator(cfg: &Config, dir: &Path, opts: &RunOptions) -> Result<Box<dyn Eval
         None => Box::new(LocalEvaluator::new(
             &cfg.env,
             &cfg.net,
-            cfg.ga.threads,
+            opts.threads.unwrap_or(cfg.ga.threads),
             cfg.ga.lockstep,
         )?),
         Some(c) => {
@@ -257,10 +277,24 @@ pub fn run_loop(
 ) -> Result<(), RunError> {
     let io = eval.io();
     let cfg = state.config.clone();
-    let multi = MultiProgress::new();
-    if opts.quiet {
-        multi.set_draw_target(ProgressDrawTarget::hidden());
-    }
+    // A shared MultiProgress (a study with several runs in flight) gets each run's bars
+    // and lines prefixed with the run's folder name, so K runs stay readable.
+    let multi = opts.progress.clone().unwrap_or_else(|| {
+        let m = MultiProgress::new();
+        if opts.quiet {
+            m.set_draw_target(ProgressDrawTarget::hidden());
+        }
+        m
+    });
+    let tag = match &opts.progress {
+        Some(_) => format!(
+            "{} ",
+            dir.file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default()
+        ),
+        None => String::new(),
+    };
     say(
         &multi,
         format!(
@@ -286,23 +320,27 @@ pub fn run_loop(
     } else {
         (cfg.ga.max_generations, ga.state().generation)
     };
-    let budget = multi.add(ProgressBar::new(total.max(1)));
+    let budget = multi.add(ProgressBar::new(total.max(1)).with_prefix(tag.clone()));
     budget.set_style(style(if by_frames {
-        "frames [{bar:40}] {human_pos}/{human_len} ({percent}%) {elapsed} eta {eta}"
+        "{prefix}frames [{bar:40}] {human_pos}/{human_len} ({percent}%) {elapsed} eta {eta}"
     } else {
-        "generations [{bar:40}] {pos}/{len} {elapsed} eta {eta}"
+        "{prefix}generations [{bar:40}] {pos}/{len} {elapsed} eta {eta}"
     }));
     budget.set_position(done.min(total));
     budget.reset_eta();
     let mut ran = 0u64;
-    while !ga.finished() && !stop_requested() && opts.stop_after.is_none_or(|n| ran < n) {
+    while !ga.finished() && !opts.stopping() && opts.stop_after.is_none_or(|n| ran < n) {
         let start = std::time::Instant::now();
         let frames_before = ga.state().frames;
         let log = loop {
             let batch = ga.ask();
-            let bar = multi.add(ProgressBar::new(batch.jobs.len() as u64));
+            // Right below its run's budget bar, wherever the other runs' bars are.
+            let bar = multi.insert_after(
+                &budget,
+                ProgressBar::new(batch.jobs.len() as u64).with_prefix(tag.clone()),
+            );
             bar.set_style(style(&format!(
-                "  gen {:>4} {:<8} [{{bar:30}}] {{pos}}/{{len}} {{elapsed}}",
+                "  {{prefix}}gen {:>4} {:<8} [{{bar:30}}] {{pos}}/{{len}} {{elapsed}}",
                 batch.generation,
                 batch.phase.label()
             )));
@@ -351,12 +389,12 @@ pub fn run_loop(
             .min(total),
         );
         say(&multi, format!(
-            "gen {:>4} | frames {:>12} | elite {:>9.1} (val) | train best {:>8.1} mean {:>8.1} median {:>8.1} | {:>6.1} s | {:>7.0} frames/s",
+            "{tag}gen {:>4} | frames {:>12} | elite {:>9.1} (val) | train best {:>8.1} mean {:>8.1} median {:>8.1} | {:>6.1} s | {:>7.0} frames/s",
             log.generation, log.frames, log.elite_validation_mean, log.train_best, log.train_mean, log.train_median, log.wall_seconds, log.frames_per_second
         ));
     }
     budget.finish_and_clear();
-    if stop_requested() {
+    if opts.stopping() {
         eprintln!(
             "stopped after generation {}: checkpoint written; continue with `deepga resume {}`",
             ga.state().generation.saturating_sub(1),
@@ -365,29 +403,45 @@ pub fn run_loop(
         return Ok(());
     }
     if ga.finished() && cfg.ga.final_eval_episodes > 0 && !dir.join(EVAL_FILE).exists() {
-        final_evaluation(dir, &cfg, opts)?;
+        final_evaluation(dir, &cfg, opts, &multi)?;
     }
     Ok(())
 }
 
 /// Scores the run's last elite over the configured episodes into `eval.json`.
-fn final_evaluation(dir: &Path, cfg: &Config, opts: &RunOptions) -> Result<(), RunError> {
+fn final_evaluation(
+    dir: &Path,
+    cfg: &Config,
+    opts: &RunOptions,
+    multi: &MultiProgress,
+) -> Result<(), RunError> {
     let path = dir.join(ELITE_FILE);
     let (file, params) = EliteFile::load(&path)?;
     let eval_opts = EvalOptions {
         protocol: Protocol::Thesis,
         episodes: cfg.ga.final_eval_episodes,
         eval_seed: DEFAULT_EVAL_SEED,
-        threads: cfg.ga.threads,
+        threads: opts.threads.unwrap_or(cfg.ga.threads),
         lockstep: cfg.ga.lockstep,
-        show_progress: !opts.quiet,
+        // The evaluation's own bar would draw over a shared MultiProgress.
+        show_progress: !opts.quiet && opts.progress.is_none(),
     };
+    if opts.progress.is_some() {
+        say(
+            multi,
+            format!(
+                "{}: final evaluation, {} episodes",
+                dir.display(),
+                eval_opts.episodes
+            ),
+        );
+    }
     let report = evaluate(&file, &params, &path.display().to_string(), &eval_opts)?;
     write_atomic(
         &dir.join(EVAL_FILE),
         json("the evaluation", &report, true)?.as_bytes(),
     )?;
-    println!(
+    let line = format!(
         "final elite (generation {}): {:.1} +- {:.1} over {} episodes (min {}, max {}) -> {}",
         file.generation,
         report.mean,
@@ -397,5 +451,11 @@ fn final_evaluation(dir: &Path, cfg: &Config, opts: &RunOptions) -> Result<(), R
         report.max,
         dir.join(EVAL_FILE).display()
     );
+    // Above the other runs' bars when they share the terminal; stdout otherwise.
+    if opts.progress.is_some() && !multi.is_hidden() {
+        let _ = multi.println(line);
+    } else {
+        println!("{line}");
+    }
     Ok(())
 }
