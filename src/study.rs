@@ -39,6 +39,7 @@
 use crate::config::{Config, ConfigError, DEFAULT_CONFIG};
 use crate::ga::log::{CONFIG_FILE, EVAL_FILE};
 use crate::ga::run::{load_state, resume, train, RunError, RunOptions};
+use crate::output::{FileError, FolderLock};
 use crate::report::{self, ReportError, TableReport};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
@@ -136,6 +137,9 @@ pub enum Action {
     Resume,
     /// No folder yet: train.
     Train,
+    /// Another process (a second study, a `deepga resume`) is writing the folder: left
+    /// to it.
+    Held,
 }
 
 impl Action {
@@ -144,6 +148,7 @@ impl Action {
             Action::Skip => "finished, skipped",
             Action::Resume => "resuming",
             Action::Train => "training",
+            Action::Held => "held by another process, skipped",
         }
     }
 }
@@ -265,6 +270,9 @@ pub fn action(run: &PlannedRun) -> Result<Action, StudyError> {
     if !run.dir.exists() {
         return Ok(Action::Train);
     }
+    if FolderLock::holder(&run.dir).is_some() {
+        return Ok(Action::Held);
+    }
     if !run.dir.join(CONFIG_FILE).is_file() {
         return Err(StudyError::NotARun(run.dir.clone()));
     }
@@ -297,7 +305,7 @@ pub fn run_one(run: &PlannedRun, action: Action, opts: &RunOptions) -> Result<()
         source: Box::new(source),
     };
     match action {
-        Action::Skip => Ok(()),
+        Action::Skip | Action::Held => Ok(()),
         Action::Resume => resume(&run.dir, opts).map_err(wrap),
         Action::Train => {
             let root = run.dir.parent().unwrap_or(Path::new("."));
@@ -331,6 +339,17 @@ impl StudyReport {
             charts: Vec::new(),
         }
     }
+}
+
+/// Whether another process holds `dir`, allowing it a second to take the lock of the
+/// folder it has just created (`train` creates the folder, then locks it).
+fn held_by_another(dir: &Path) -> bool {
+    (0..20).any(|i| {
+        if i > 0 {
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+        FolderLock::holder(dir).is_some()
+    })
 }
 
 /// Runs a plan: its runs in plan order, `concurrent` of them in flight at once (each
@@ -383,6 +402,22 @@ pub fn run_study(
                     let Some((i, (run, act))) = iter.next() else {
                         return;
                     };
+                    // Another study on the same plan may have taken or finished the run
+                    // since.
+                    let act = if act == Action::Skip {
+                        act
+                    } else {
+                        match action(&run) {
+                            Ok(a) => a,
+                            Err(e) => {
+                                failed.store(true, Ordering::SeqCst);
+                                if let Ok(mut f) = first_error.lock() {
+                                    f.get_or_insert(e);
+                                }
+                                return;
+                            }
+                        }
+                    };
                     on_run(i, n, &run, act);
                     (i, run, act)
                 };
@@ -396,8 +431,24 @@ pub fn run_study(
                         slot,
                     ));
                 }
-                match run_one(&run, act, &o) {
-                    Ok(()) => {
+                let result = match run_one(&run, act, &o) {
+                    // Taken by another process between the check and the start: its lock
+                    // (`resume`) or its new folder (`train`).
+                    Err(StudyError::Run { source, .. })
+                        if matches!(
+                            *source,
+                            RunError::File(FileError::Locked { .. } | FileError::Exists(_))
+                        ) && held_by_another(&run.dir) =>
+                    {
+                        if let Ok(mut q) = queue.lock() {
+                            (q.1)(i, n, &run, Action::Held);
+                        }
+                        Ok(Action::Held)
+                    }
+                    r => r.map(|()| act),
+                };
+                match result {
+                    Ok(act) => {
                         if let Ok(mut d) = done.lock() {
                             d.push((i, run, act));
                         }
@@ -425,7 +476,9 @@ pub fn run_study(
     let mut done = done.into_inner().unwrap_or_default();
     done.sort_by_key(|(i, _, _)| *i);
     let done: Vec<(PlannedRun, Action)> = done.into_iter().map(|(_, r, a)| (r, a)).collect();
-    if crate::ga::stop_requested() || done.len() < n {
+    // The report waits for every run: the runs other processes hold are not finished.
+    if crate::ga::stop_requested() || done.len() < n || done.iter().any(|(_, a)| *a == Action::Held)
+    {
         return Ok(StudyReport::stopped(done));
     }
     let out = plan.results.join("report");

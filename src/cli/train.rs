@@ -135,6 +135,17 @@ pub fn study(
             let _ = multi.println(line);
         }
     })?;
+    let held = rep
+        .runs
+        .iter()
+        .filter(|(_, a)| *a == deepga::study::Action::Held)
+        .count();
+    if held > 0 && !deepga::ga::stop_requested() {
+        println!(
+            "study: {held} runs are being written by other processes: run the same command when they have finished for the report"
+        );
+        return Ok(());
+    }
     if rep.stopped {
         println!(
             "study stopped after {} runs: run the same command to continue",
@@ -179,7 +190,8 @@ fn concurrency(
             let runs = deepga::study::expand(plan, plan_path)?;
             let mut left = Vec::new();
             for r in &runs {
-                if deepga::study::action(r)? != deepga::study::Action::Skip {
+                use deepga::study::Action;
+                if !matches!(deepga::study::action(r)?, Action::Skip | Action::Held) {
                     left.push(r);
                 }
             }
