@@ -31,7 +31,8 @@ use crate::output::{
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::sync::{mpsc, Mutex};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{mpsc, Arc, Mutex};
 
 /// Errors of a training run; each displays as one line naming the file and the fix.
 #[derive(Debug, thiserror::Error)]
@@ -65,6 +66,24 @@ pub struct RunOptions {
     pub stop_after: Option<u64>,
     /// Evaluate on the workers of a Redis cluster instead of this machine's threads.
     pub cluster: Option<ClusterOptions>,
+    /// Local threads of this invocation instead of the config's `ga.threads` (a study
+    /// running several runs at once splits its threads between them). It never changes
+    /// a result, and `config.toml` keeps the config's value.
+    pub threads: Option<usize>,
+    /// Stops the run after the current generation's checkpoint when set, as Ctrl-C does
+    /// (a study stops its other runs so when one of them fails).
+    pub stop: Option<Arc<AtomicBool>>,
+    /// The progress bars' home when several runs share one terminal: each run's bars
+    /// and lines are then prefixed with its folder's name (default: a run's own).
+    pub progress: Option<MultiProgress>,
+}
+
+impl RunOptions {
+    /// Whether this run should stop after its current generation: Ctrl-C, or
+    /// [`RunOptions::stop`].
+    pub fn stopping(&self) -> bool {
+        stop_requested() || self.stop.as_ref().is_some_and(|s| s.load(Ordering::SeqCst))
+    }
 }
 
 /// The evaluator a run uses: this machine's threads, or the cluster's workers.
@@ -73,7 +92,7 @@ fn evaluator(cfg: &Config, dir: &Path, opts: &RunOptions) -> Result<Box<dyn Eval
         None => Box::new(LocalEvaluator::new(
             &cfg.env,
             &cfg.net,
-            cfg.ga.threads,
+            opts.threads.unwrap_or(cfg.ga.threads),
             cfg.ga.lockstep,
         )?),
         Some(c) => {
@@ -481,10 +500,24 @@ pub fn run_loop(
 ) -> Result<(), RunError> {
     let io = eval.io();
     let cfg = state.config.clone();
-    let multi = MultiProgress::new();
-    if opts.quiet {
-        multi.set_draw_target(ProgressDrawTarget::hidden());
-    }
+    // A shared MultiProgress (a study with several runs in flight) gets each run's bars
+    // and lines prefixed with the run's folder name, so K runs stay readable.
+    let multi = opts.progress.clone().unwrap_or_else(|| {
+        let m = MultiProgress::new();
+        if opts.quiet {
+            m.set_draw_target(ProgressDrawTarget::hidden());
+        }
+        m
+    });
+    let tag = match &opts.progress {
+        Some(_) => format!(
+            "{} ",
+            dir.file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default()
+        ),
+        None => String::new(),
+    };
     say(
         &multi,
         format!(
@@ -510,29 +543,33 @@ pub fn run_loop(
     } else {
         (cfg.ga.max_generations, ga.state().generation)
     };
-    let budget = multi.add(ProgressBar::new(total.max(1)));
+    let budget = multi.add(ProgressBar::new(total.max(1)).with_prefix(tag.clone()));
     budget.set_style(style(if by_frames {
-        "frames [{bar:40}] {human_pos}/{human_len} ({percent}%) {elapsed} eta {eta}"
+        "{prefix}frames [{bar:40}] {human_pos}/{human_len} ({percent}%) {elapsed} eta {eta}"
     } else {
-        "generations [{bar:40}] {pos}/{len} {elapsed} eta {eta}"
+        "{prefix}generations [{bar:40}] {pos}/{len} {elapsed} eta {eta}"
     }));
     budget.set_position(done.min(total));
     budget.reset_eta();
     let jobs_log = JobsLog::start(dir.join(JOBS_CSV));
     let mut ran = 0u64;
     let mut tb: Option<EventWriter> = None;
-    while !ga.finished() && !stop_requested() && opts.stop_after.is_none_or(|n| ran < n) {
+    while !ga.finished() && !opts.stopping() && opts.stop_after.is_none_or(|n| ran < n) {
         let start = std::time::Instant::now();
         let frames_before = ga.state().frames;
         let mut phases: Vec<(&str, f64)> = Vec::new();
         let mut returns: Vec<f64> = Vec::new();
         let log = loop {
             let batch = ga.ask();
-            // The bar counts episodes: a cluster may split the batch's jobs.
+            // The bar counts episodes (a cluster may split the batch's jobs), right below
+            // its run's budget bar, wherever the other runs' bars are.
             let episodes: usize = batch.jobs.iter().map(|j| j.episode_seeds.len()).sum();
-            let bar = multi.add(ProgressBar::new(episodes as u64));
+            let bar = multi.insert_after(
+                &budget,
+                ProgressBar::new(episodes as u64).with_prefix(tag.clone()),
+            );
             bar.set_style(style(&format!(
-                "  gen {:>4} {:<8} [{{bar:30}}] {{pos}}/{{len}} episodes {{elapsed}}",
+                "  {{prefix}}gen {:>4} {:<8} [{{bar:30}}] {{pos}}/{{len}} episodes {{elapsed}}",
                 batch.generation,
                 batch.phase.label()
             )));
@@ -599,12 +636,12 @@ pub fn run_loop(
             .min(total),
         );
         say(&multi, format!(
-            "gen {:>4} | frames {:>12} | elite {:>9.1} (val) | train best {:>8.1} mean {:>8.1} median {:>8.1} | {:>6.1} s | {:>7.0} frames/s",
+            "{tag}gen {:>4} | frames {:>12} | elite {:>9.1} (val) | train best {:>8.1} mean {:>8.1} median {:>8.1} | {:>6.1} s | {:>7.0} frames/s",
             log.generation, log.frames, log.elite_validation_mean, log.train_best, log.train_mean, log.train_median, log.wall_seconds, log.frames_per_second
         ));
     }
     budget.finish_and_clear();
-    if stop_requested() {
+    if opts.stopping() {
         eprintln!(
             "stopped after generation {}: checkpoint written; continue with `deepga resume {}`",
             ga.state().generation.saturating_sub(1),
@@ -614,7 +651,9 @@ pub fn run_loop(
     }
     if ga.finished() && cfg.ga.final_eval_episodes > 0 && !dir.join(EVAL_FILE).exists() {
         let (frames, generation) = (ga.state().frames, ga.state().generation);
-        final_evaluation(dir, &cfg, opts, eval, &jobs_log, generation, &mut tb, frames)?;
+        final_evaluation(
+            dir, &cfg, opts, eval, &jobs_log, generation, &mut tb, frames, &multi,
+        )?;
     }
     Ok(())
 }
@@ -634,6 +673,7 @@ fn final_evaluation(
     generation: u64,
     tb: &mut Option<EventWriter>,
     frames: u64,
+    multi: &MultiProgress,
 ) -> Result<(), RunError> {
     let path = dir.join(ELITE_FILE);
     let (file, params) = EliteFile::load(&path)?;
@@ -641,10 +681,21 @@ fn final_evaluation(
         protocol: Protocol::Thesis,
         episodes: cfg.ga.final_eval_episodes,
         eval_seed: DEFAULT_EVAL_SEED,
-        threads: cfg.ga.threads,
+        threads: opts.threads.unwrap_or(cfg.ga.threads),
         lockstep: cfg.ga.lockstep,
-        show_progress: !opts.quiet,
+        // The evaluation's own bar would draw over a shared MultiProgress.
+        show_progress: !opts.quiet && opts.progress.is_none(),
     };
+    if opts.progress.is_some() {
+        say(
+            multi,
+            format!(
+                "{}: final evaluation, {} episodes",
+                dir.display(),
+                eval_opts.episodes
+            ),
+        );
+    }
     let label = path.display().to_string();
     let rows = Mutex::new(String::new());
     let on_job = |time: &JobTime, episodes: &[Episode]| {
@@ -691,7 +742,7 @@ fn final_evaluation(
         &dir.join(EVAL_FILE),
         json("the evaluation", &report, true)?.as_bytes(),
     )?;
-    println!(
+    let line = format!(
         "final elite (generation {}): {:.1} +- {:.1} over {} episodes (min {}, max {}) -> {}",
         file.generation,
         report.mean,
@@ -701,5 +752,11 @@ fn final_evaluation(
         report.max,
         dir.join(EVAL_FILE).display()
     );
+    // Above the other runs' bars when they share the terminal; stdout otherwise.
+    if opts.progress.is_some() && !multi.is_hidden() {
+        let _ = multi.println(line);
+    } else {
+        println!("{line}");
+    }
     Ok(())
 }
