@@ -306,6 +306,15 @@ impl Config {
         if !(n.recurrent_init_std.is_finite() && n.recurrent_init_std >= 0.0) {
             return Err("net.recurrent_init_std must be a non-negative number".into());
         }
+        if n.recurrent_conv == crate::nn::RecurrentConv::Winograd
+            && !(n.recurrent.is_full() && n.recurrent_impl == crate::nn::RecurrentImpl::Fused)
+        {
+            return Err(format!(
+                "net.recurrent_conv = \"winograd\" computes the author's full 3 x 3 layers, not net.recurrent = \"{}\" with net.recurrent_impl = \"{}\": use \"released\", \"iotas\", \"iotas-linear\" or \"evolvable\" with \"fused\", or remove the key",
+                n.recurrent.name(),
+                if n.recurrent_impl == crate::nn::RecurrentImpl::Fused { "fused" } else { "libtorch" }
+            ));
+        }
         if !(0.0..1.0).contains(&n.recurrent_dropout) {
             return Err(format!(
                 "net.recurrent_dropout = {} must be in [0, 1) (0 turns it off)",

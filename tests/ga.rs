@@ -268,6 +268,13 @@ fn chapter7_configs_hold_the_spec_values() {
             assert_eq!(c.ga.frame_budget, 4_000_000_000);
             assert_eq!(c.net.arch, deepga::nn::Arch::Large);
             assert_eq!(c.net.recurrent, rec);
+            // The released layer's convolutions by Winograd (docs/networks.md).
+            let conv = if rec == Recurrent::None {
+                deepga::nn::RecurrentConv::Direct
+            } else {
+                deepga::nn::RecurrentConv::Winograd
+            };
+            assert_eq!(c.net.recurrent_conv, conv);
             assert_eq!(c.env.name(), g);
         }
     }

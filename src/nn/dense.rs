@@ -181,15 +181,37 @@ thread_local! {
 /// inputs in increasing `t`, [`ROWS`] at a time: each output's lane sum is loaded once,
 /// takes the group's products in order, and is stored once, so the pass reads the
 /// weights and little else.
+///
+/// In play the weights are mostly not in the caches (a Large net's 15.9 MB, read once a
+/// step between the emulator's frames and the convolutions, and the other cores' work
+/// in the shared L3): the rows [`AHEAD`] non-zero rows ahead are prefetched, so the reads
+/// of several rows are in flight at once (the hardware prefetchers stop at each skipped
+/// row and at page boundaries). A prefetch changes no value.
 #[inline(always)]
 fn sparse_sums_body(wt: &[f32], x: &[f32], n: usize, k: usize, acc: &mut [f32]) {
     let k8 = k - k % L;
     for (l, lane) in acc[..L * n].chunks_exact_mut(n).enumerate() {
         let mut group = [(0f32, &wt[..0]); ROWS];
         let mut len = 0;
+        // The prefetch cursor: the next input of this lane whose row is not yet asked for.
+        let mut ahead = l;
+        let prefetch_next = |ahead: &mut usize| {
+            while *ahead < k8 {
+                let t = *ahead;
+                *ahead += L;
+                if x[t] != 0.0 {
+                    prefetch(&wt[lane_row(t, k8) * n..][..n]);
+                    return;
+                }
+            }
+        };
+        for _ in 0..AHEAD {
+            prefetch_next(&mut ahead);
+        }
         for t in (l..k8).step_by(L) {
             let v = x[t];
             if v != 0.0 {
+                prefetch_next(&mut ahead);
                 let r = lane_row(t, k8);
                 group[len] = (v, &wt[r * n..(r + 1) * n]);
                 len += 1;
@@ -209,6 +231,27 @@ fn sparse_sums_body(wt: &[f32], x: &[f32], n: usize, k: usize, acc: &mut [f32]) 
 
 /// Weight rows per group of [`sparse_sums_body`].
 const ROWS: usize = 4;
+
+/// Non-zero rows [`sparse_sums_body`] prefetches ahead of the one it adds.
+const AHEAD: usize = 6;
+
+/// Asks the CPU to bring `row` into the caches (every 64-byte line of it); a hint that
+/// never faults and changes no value.
+#[inline(always)]
+fn prefetch(row: &[f32]) {
+    #[cfg(target_arch = "x86_64")]
+    for line in row.chunks(16) {
+        // SAFETY: `_mm_prefetch` (SSE, part of x86-64) only hints the cache: it reads no
+        // value and cannot fault, and the address lies inside `row` anyway.
+        unsafe {
+            std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
+                line.as_ptr() as *const i8
+            )
+        };
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = row;
+}
 
 /// `lane[j] += v * w[j]` for each `(v, w)` of `group`, in order, per output.
 #[inline(always)]

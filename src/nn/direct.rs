@@ -249,6 +249,16 @@ impl DirectNet {
         self.convs[l].pad_from_chw(chw, &mut self.inputs[l]);
     }
 
+    /// Sets layer `l`'s input from channels-last maps (`[h][w][c]`).
+    pub fn set_input_hwc(&mut self, l: usize, hwc: &[f32]) {
+        self.convs[l].pad_from_hwc(hwc, &mut self.inputs[l]);
+    }
+
+    /// Layer `l`'s last output, channels last (`[oh][ow][cout]`).
+    pub fn output(&self, l: usize) -> &[f32] {
+        &self.outputs[l]
+    }
+
     /// Sets layer `l`'s input from layer `l - 1`'s output.
     pub fn chain(&mut self, l: usize) {
         self.convs[l].pad_from_hwc(&self.outputs[l - 1], &mut self.inputs[l]);

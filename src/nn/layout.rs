@@ -26,6 +26,27 @@ pub enum RecurrentImpl {
     Libtorch,
 }
 
+/// Which algorithm computes the full 3 x 3 convolutions of the author's variants
+/// (`released`, `iotas`, `iotas-linear`, `evolvable`) with the Rust kernel
+/// (`recurrent_impl = "fused"`); `docs/networks.md`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum RecurrentConv {
+    /// Each output one chain of 9 C fused multiply-adds (the meaning of every config,
+    /// checkpoint and elite written without the key).
+    #[default]
+    Direct,
+    /// Winograd F(3x3, 3x3) ([`crate::nn::winograd`]): 3.2x fewer multiply-adds, the
+    /// same bits on every CPU and batch size, not the direct kernel's bits.
+    Winograd,
+}
+
+impl RecurrentConv {
+    pub fn is_direct(&self) -> bool {
+        *self == RecurrentConv::Direct
+    }
+}
+
 /// How the strided convolutions are computed (`docs/networks.md`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
@@ -171,6 +192,11 @@ pub struct NetConfig {
     /// text and hash.
     #[serde(default, skip_serializing_if = "ConvImpl::is_libtorch")]
     pub conv_impl: ConvImpl,
+    /// The author's variants' convolution algorithm: `direct` (when absent) or
+    /// `winograd`. Left out of the written config when `direct`, so existing configs keep
+    /// their text and hash.
+    #[serde(default, skip_serializing_if = "RecurrentConv::is_direct")]
+    pub recurrent_conv: RecurrentConv,
     /// `evolvable` only: probability that a feature's gate is zeroed in a forward pass
     /// (the author's recurrent dropout, 0.1), drawn from the episode's seed; 0 = off.
     #[serde(default = "default_rec_dropout")]
@@ -205,6 +231,7 @@ impl NetConfig {
             recurrent_init_std: DEFAULT_REC_INIT_STD,
             recurrent_impl: RecurrentImpl::Fused,
             conv_impl: ConvImpl::Libtorch,
+            recurrent_conv: RecurrentConv::Direct,
             recurrent_dropout: DEFAULT_REC_DROPOUT,
         }
     }

@@ -56,10 +56,11 @@ pub fn peak_fma_rate(iters: usize) -> Option<f64> {
 }
 pub mod layout;
 pub mod recurrence;
+pub mod winograd;
 
 pub use layout::{
     conv1_shape, layout, recurrent_iters, same_pad, Arch, ConvImpl, Entry, Init, IoShape, Layout,
-    NetConfig, Recurrent, RecurrentImpl, AUTHOR_REC_ITERS, DEFAULT_REC_DROPOUT,
+    NetConfig, Recurrent, RecurrentConv, RecurrentImpl, AUTHOR_REC_ITERS, DEFAULT_REC_DROPOUT,
     DEFAULT_REC_INIT_STD,
 };
 pub use recurrence::ConvKernel;
@@ -102,6 +103,9 @@ pub struct Network {
     direct: Option<DirectNet>,
     /// conv1's maps, channel-major, between `direct` and the recurrent layer.
     conv1_chw: Vec<f32>,
+    /// The author's variants' output, channels last, between the layer and `direct`'s
+    /// conv2.
+    rec_hwc: Vec<f32>,
     /// Per-lane RNG of the recurrent dropout (`evolvable`), set per episode.
     lane_rng: Vec<Xoshiro256PlusPlus>,
     /// `evolvable`: iterations of each feature in the current forward pass.
@@ -236,10 +240,9 @@ impl Network {
             .get("recurrent.multiplier")
             .or_else(|| layout.get("recurrent.gate"))
             .map_or(0, |e| e.offset);
-        let full = cfg
-            .recurrent
-            .is_full()
-            .then(|| FullRecurrence::new(g1.spec.out, g1.out_h, g1.out_w));
+        let full = cfg.recurrent.is_full().then(|| {
+            FullRecurrence::with_conv(g1.spec.out, g1.out_h, g1.out_w, cfg.recurrent_conv)
+        });
         let direct = (cfg.conv_impl == ConvImpl::Direct)
             .then(|| DirectNet::new(&geoms, io.height, io.width));
         let (hid, fan_in) = (fw.shape[0], fw.shape[1]);
@@ -264,6 +267,7 @@ impl Network {
             full,
             direct,
             conv1_chw: vec![0.0; g1.spec.out * g1.out_h * g1.out_w],
+            rec_hwc: vec![0.0; g1.spec.out * g1.out_h * g1.out_w],
             lane_rng: (0..batch)
                 .map(|_| Xoshiro256PlusPlus::seed_from_u64(0))
                 .collect(),
@@ -637,6 +641,9 @@ impl Network {
     fn forward_direct(&mut self, i: usize) -> Result<(), NetError> {
         let n = self.io.channels * self.io.height * self.io.width;
         let k1 = self.fc[0].2;
+        if self.cfg.recurrent.is_full() && self.cfg.recurrent_impl == RecurrentImpl::Fused {
+            return self.forward_direct_full(i);
+        }
         if self.cfg.recurrent.is_some() {
             let o = self.direct_conv1(i)?;
             let p = self.recurrent(&o, i, self.rec_iters)?.f_contiguous()?;
@@ -657,6 +664,55 @@ impl Network {
             d.run(0);
             d.chain(1);
         }
+        let last = d.convs.len() - 1;
+        for l in 1..=last {
+            if l > 1 {
+                d.chain(l);
+            }
+            d.run(l);
+        }
+        if d.convs[last].output_len() != k1 {
+            return Err(NetError::Invalid("last convolution's output size".into()));
+        }
+        d.output_chw(last, &mut self.flat[i * k1..(i + 1) * k1]);
+        Ok(())
+    }
+
+    /// [`Network::forward_direct`] for the author's variants with the Rust kernel: conv1's
+    /// channels-last output goes straight into the layer and the layer's into conv2's
+    /// padded input (no channel-major copies and no tensors: the same operations as
+    /// [`Network::recurrent_full`], so the same bits).
+    fn forward_direct_full(&mut self, i: usize) -> Result<(), NetError> {
+        let n = self.io.channels * self.io.height * self.io.width;
+        let k1 = self.fc[0].2;
+        let variant = self.cfg.recurrent;
+        if variant == Recurrent::Evolvable {
+            self.gate_counts(i);
+        }
+        let rule = match variant {
+            Recurrent::Iotas => FullRule::Iotas,
+            Recurrent::IotasLinear => FullRule::IotasLinear,
+            _ => FullRule::Residual,
+        };
+        let c = self.convs[0].geom.spec.out;
+        let counts = (variant == Recurrent::Evolvable).then_some(&self.counts[..]);
+        let weight = &self.params[self.rec_offset..self.rec_offset + c * c * 9];
+        let extra = &self.params[self.rec_extra..self.rec_extra + c];
+        let (Some(d), Some(full)) = (self.direct.as_mut(), self.full.as_mut()) else {
+            return Err(NetError::Invalid("no direct convolutions".into()));
+        };
+        d.set_input(0, &self.input[i * n..(i + 1) * n]);
+        d.run(0);
+        full.run_hwc(
+            rule,
+            d.output(0),
+            weight,
+            extra,
+            counts,
+            self.rec_iters,
+            &mut self.rec_hwc,
+        );
+        d.set_input_hwc(1, &self.rec_hwc);
         let last = d.convs.len() - 1;
         for l in 1..=last {
             if l > 1 {

@@ -1,6 +1,8 @@
 //! The recurrent layers in Rust: the thesis text's depthwise layer as one fused kernel
 //! over the feature maps' memory, and the author's full 3 x 3 variants ([`FullRecurrence`]).
 use super::kernels;
+use super::layout::RecurrentConv;
+use super::winograd::{self, Winograd};
 
 /// Scratch floats [`recurrence`] needs for maps of `h x w`.
 pub fn recurrence_scratch_len(h: usize, w: usize) -> usize {
@@ -250,6 +252,8 @@ pub struct FullRecurrence {
     c: usize,
     h: usize,
     w: usize,
+    /// The padded state's columns: `w + 2` (direct) or whole Winograd tiles plus 2.
+    pw: usize,
     /// Current and next state, channels last with a zero border.
     cur: Vec<f32>,
     nxt: Vec<f32>,
@@ -257,26 +261,84 @@ pub struct FullRecurrence {
     acc: Vec<f32>,
     /// `t = m * o`, channels last (`iotas`).
     base: Vec<f32>,
-    /// The weights repacked `[ky][kx][in][out]`.
+    /// The weights repacked `[ky][kx][in][out]` (direct).
     wp: Vec<f32>,
+    /// The weights `wp` or `wino` was last prepared from (`[out][in][3][3]`): a forward
+    /// pass with the same weights (every step of an individual's episodes) reuses them.
+    loaded: Vec<f32>,
+    /// The Winograd buffers and transformed weights (`RecurrentConv::Winograd`).
+    wino: Option<Winograd>,
     kernel: ConvKernel,
 }
 
 impl FullRecurrence {
-    /// Buffers for `c` maps of `h x w`, computed with the fastest path of this CPU.
+    /// Buffers for `c` maps of `h x w`, computed with the direct convolution and the
+    /// fastest path of this CPU.
     pub fn new(c: usize, h: usize, w: usize) -> Self {
-        let padded = (h + 2) * (w + 2) * c;
+        Self::with_conv(c, h, w, RecurrentConv::Direct)
+    }
+
+    /// As [`FullRecurrence::new`] with the convolution algorithm `conv`.
+    pub fn with_conv(c: usize, h: usize, w: usize, conv: RecurrentConv) -> Self {
+        let (ph, pw) = match conv {
+            RecurrentConv::Direct => (h + 2, w + 2),
+            RecurrentConv::Winograd => winograd::padded(h, w),
+        };
+        let padded = ph * pw * c;
         Self {
             c,
             h,
             w,
+            pw,
             cur: vec![0.0; padded],
             nxt: vec![0.0; padded],
             acc: vec![0.0; h * w * c],
             base: vec![0.0; h * w * c],
             wp: vec![0.0; 9 * c * c],
+            loaded: Vec::new(),
+            wino: (conv == RecurrentConv::Winograd).then(|| Winograd::new(c, h, w)),
             kernel: ConvKernel::best(c),
         }
+    }
+
+    /// The convolution algorithm.
+    pub fn conv(&self) -> RecurrentConv {
+        if self.wino.is_some() {
+            RecurrentConv::Winograd
+        } else {
+            RecurrentConv::Direct
+        }
+    }
+
+    /// Prepares `weight` (`[out][in][3][3]`) for the convolutions unless it is the one
+    /// prepared last (compared bit for bit: 9 C^2 floats, against the Winograd transform's
+    /// 25 C^2 f64 sums or the repacking).
+    fn load(&mut self, weight: &[f32]) {
+        let c = self.c;
+        let weight = &weight[..9 * c * c];
+        let same = self.loaded.len() == weight.len()
+            && self
+                .loaded
+                .iter()
+                .zip(weight)
+                .all(|(a, b)| a.to_bits() == b.to_bits());
+        if same {
+            return;
+        }
+        match self.wino.as_mut() {
+            Some(wg) => wg.load(weight),
+            None => {
+                for co in 0..c {
+                    for ci in 0..c {
+                        for k in 0..9 {
+                            self.wp[(k * c + ci) * c + co] = weight[(co * c + ci) * 9 + k];
+                        }
+                    }
+                }
+            }
+        }
+        self.loaded.clear();
+        self.loaded.extend_from_slice(weight);
     }
 
     /// Uses `kernel` from now on (tests and the bench); panics if it cannot run here.
@@ -310,30 +372,62 @@ impl FullRecurrence {
         iters: usize,
         out: &mut [f32],
     ) {
+        self.run_in(false, rule, o, weight, mult, counts, iters, out);
+    }
+
+    /// [`FullRecurrence::run`] with `o` and `out` channels last (`[h][w][c]`, the direct
+    /// convolutions' layout): the same operations, so the same bits, without moving the
+    /// maps to channel-major order and back.
+    #[allow(clippy::too_many_arguments)]
+    pub fn run_hwc(
+        &mut self,
+        rule: FullRule,
+        o: &[f32],
+        weight: &[f32],
+        mult: &[f32],
+        counts: Option<&[usize]>,
+        iters: usize,
+        out: &mut [f32],
+    ) {
+        self.run_in(true, rule, o, weight, mult, counts, iters, out);
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn run_in(
+        &mut self,
+        hwc: bool,
+        rule: FullRule,
+        o: &[f32],
+        weight: &[f32],
+        mult: &[f32],
+        counts: Option<&[usize]>,
+        iters: usize,
+        out: &mut [f32],
+    ) {
         let (c, h, w) = (self.c, self.h, self.w);
-        let pw = w + 2;
+        let pw = self.pw;
         let plane = h * w;
-        for co in 0..c {
-            for ci in 0..c {
-                for k in 0..9 {
-                    self.wp[(k * c + ci) * c + co] = weight[(co * c + ci) * 9 + k];
-                }
-            }
-        }
-        self.cur.fill(0.0);
-        self.nxt.fill(0.0);
-        for y in 0..h {
-            for x in 0..w {
-                let at = ((y + 1) * pw + x + 1) * c;
-                for f in 0..c {
-                    self.cur[at + f] = o[f * plane + y * w + x];
+        assert!(o.len() >= plane * c && out.len() >= plane * c);
+        self.load(weight);
+        // Only the interiors are ever written: the borders (and Winograd's extension to
+        // whole tiles) of both states stay zero from their allocation.
+        let at_of = |p: usize| ((p / w + 1) * pw + p % w + 1) * c;
+        for p in 0..plane {
+            let at = at_of(p);
+            let dst = &mut self.cur[at..at + c];
+            if hwc {
+                dst.copy_from_slice(&o[p * c..(p + 1) * c]);
+            } else {
+                for (f, v) in dst.iter_mut().enumerate() {
+                    *v = o[f * plane + p];
                 }
             }
         }
         if rule != FullRule::Residual {
             for p in 0..plane {
+                let at = at_of(p);
                 for f in 0..c {
-                    self.base[p * c + f] = mult[f] * o[f * plane + p];
+                    self.base[p * c + f] = mult[f] * self.cur[at + f];
                 }
             }
         }
@@ -343,7 +437,10 @@ impl FullRecurrence {
                     break;
                 }
             }
-            conv3x3(self.kernel, &self.cur, &self.wp, c, h, w, &mut self.acc);
+            match self.wino.as_mut() {
+                Some(wg) => wg.conv(self.kernel, &self.cur, &mut self.acc),
+                None => conv3x3(self.kernel, &self.cur, &self.wp, c, h, w, &mut self.acc),
+            }
             for y in 0..h {
                 for x in 0..w {
                     let at = ((y + 1) * pw + x + 1) * c;
@@ -377,11 +474,16 @@ impl FullRecurrence {
             }
             std::mem::swap(&mut self.cur, &mut self.nxt);
         }
-        for y in 0..h {
-            for x in 0..w {
-                let at = ((y + 1) * pw + x + 1) * c;
-                for f in 0..c {
-                    out[f * plane + y * w + x] = relu(self.cur[at + f]);
+        for p in 0..plane {
+            let at = at_of(p);
+            let src = &self.cur[at..at + c];
+            if hwc {
+                for (d, &v) in out[p * c..(p + 1) * c].iter_mut().zip(src) {
+                    *d = relu(v);
+                }
+            } else {
+                for (f, &v) in src.iter().enumerate() {
+                    out[f * plane + p] = relu(v);
                 }
             }
         }
