@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """The alternative of `deepga bench`: the plain training loop a researcher would write.
 
-One policy network (torch.nn, the same Large or Small net as deepga, TF-style SAME
-padding) plays the game through ale_py.ALEInterface on ONE thread, one agent step at a
+One policy network (torch.nn, the same Large or Small net as deepga, or the Large net with
+the author's released recurrent layer, TF-style SAME padding) plays the game through ale_py.ALEInterface on ONE thread, one agent step at a
 time: batch-1 forward under torch.no_grad(), action = argmax, 4 emulator frames, the
 same preprocessing as deepga (docs/atari.md), reset on game over. No mutation, no
 bookkeeping. After a warm-up of WARMUP_STEPS agent steps it plays --frames frames
@@ -50,7 +50,7 @@ def fail(message):
 
 class Parser(argparse.ArgumentParser):
     def error(self, message):
-        fail(f"{message} (usage: loop.py --net large|small --game frostbite --frames N --seed S)")
+        fail(f"{message} (usage: loop.py --net large|small|released --game frostbite --frames N --seed S)")
 
 
 try:
@@ -87,14 +87,35 @@ class SameConv(nn.Module):
         return F.relu(self.conv(x))
 
 
+class Released(nn.Module):
+    """The thesis author's released recurrent layer (RecurrentLargeModel of the
+    river_patch.patch in WatchJolley/deep-neuro-toolbox, deepga's net.recurrent =
+    "released"): a full 3 x 3 convolution C -> C, zero padding 1, no bias, applied as
+    r = o + conv(o), then 19 times r = r + conv(r), then ReLU."""
+
+    ITERATIONS = 20
+
+    def __init__(self, channels):
+        super().__init__()
+        self.conv = nn.Conv2d(channels, channels, 3, 1, padding=1, bias=False)
+
+    def forward(self, o):
+        r = o + self.conv(o)
+        for _ in range(self.ITERATIONS - 1):
+            r = r + self.conv(r)
+        return F.relu(r)
+
+
 class Net(nn.Module):
     """Large (Nature DQN): conv 32 8x8/4, 64 4x4/2, 64 3x3/1, fc 512, fc actions.
-    Small (A3C): conv 16 8x8/4, 32 4x4/2, fc 256, fc actions. ReLU after every hidden
-    layer; flattened in (channel, row, column) order, as deepga."""
+    Small (A3C): conv 16 8x8/4, 32 4x4/2, fc 256, fc actions. "released": Large with the
+    author's released recurrent layer after conv1's ReLU (Released). ReLU after every
+    hidden layer; flattened in (channel, row, column) order, as deepga."""
 
     PLANS = {
         "large": ([(32, 8, 4), (64, 4, 2), (64, 3, 1)], 512),
         "small": ([(16, 8, 4), (32, 4, 2)], 256),
+        "released": ([(32, 8, 4), (64, 4, 2), (64, 3, 1)], 512),
     }
 
     def __init__(self, net, actions):
@@ -104,18 +125,22 @@ class Net(nn.Module):
         for cout, k, stride in convs:
             layers.append(SameConv(cin, cout, k, stride, size))
             cin, size = cout, layers[-1].out
+            if net == "released" and len(layers) == 1:
+                layers.append(Released(cout))
         self.convs = nn.Sequential(*layers)
         self.flat = cin * size * size  # 64 * 11 * 11 = 7744 (Large), 32 * 11 * 11 = 3872 (Small)
         self.fc = nn.Linear(self.flat, hidden)
         self.out = nn.Linear(hidden, actions)
         # deepga's initialisation (src/nn/layout.rs): N(0, 1/fan_in) weights, zero biases,
-        # the output layer scaled by 0.1.
+        # the output layer and the released layer's weights scaled by 0.1.
+        recurrent = [m.conv for m in self.modules() if isinstance(m, Released)]
         for m in self.modules():
             if isinstance(m, (nn.Conv2d, nn.Linear)):
                 fan_in = m.weight[0].numel()
-                scale = 0.1 if m is self.out else 1.0
+                scale = 0.1 if m is self.out or m in recurrent else 1.0
                 nn.init.normal_(m.weight, 0.0, scale / math.sqrt(fan_in))
-                nn.init.zeros_(m.bias)
+                if m.bias is not None:
+                    nn.init.zeros_(m.bias)
 
     def forward(self, x):
         h = self.convs(x).flatten(1)
@@ -242,7 +267,7 @@ class Atari:
 
 def main():
     p = Parser(description="deepga bench's alternative: a plain ale-py + PyTorch loop")
-    p.add_argument("--net", choices=["large", "small"], default="large")
+    p.add_argument("--net", choices=["large", "small", "released"], default="large")
     p.add_argument("--game", default="frostbite")
     p.add_argument("--frames", type=int, default=20_000)
     p.add_argument("--seed", type=int, default=0)

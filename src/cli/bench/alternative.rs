@@ -12,7 +12,7 @@ use std::process::{Command, Stdio};
 /// The alternative loop's figures for one net.
 #[derive(Debug, Clone, serde::Deserialize)]
 pub struct Alternative {
-    /// `large` or `small`.
+    /// `large`, `small` or `released`.
     pub net: String,
     /// Frames of agent steps per second over the timed loop, resets included.
     pub frames_per_second: f64,
@@ -37,7 +37,7 @@ fn cache_dir() -> Result<PathBuf> {
     Ok(PathBuf::from(home).join(".cache").join("deepga"))
 }
 
-/// Runs scripts/alternative/loop.py with the venv's python for `net` ("large" or "small") on `game` for `frames` frames.
+/// Runs scripts/alternative/loop.py with the venv's python for `net` ("large", "small" or "released") on `game` for `frames` frames.
 pub fn run(net: &str, game: &str, frames: u64) -> Result<Alternative> {
     let python = cache_dir()?.join("alt-venv").join("bin").join("python");
     if !python.is_file() {

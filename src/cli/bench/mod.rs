@@ -7,7 +7,9 @@ use deepga::environment::Environment;
 use deepga::eval::{Batch, Evaluator, Job, LocalEvaluator, Phase};
 use deepga::genome::LoadParams;
 use deepga::genome::{mutate, Genome, Recipe};
-use deepga::nn::{Arch, ConvImpl, IoShape, NetConfig, Network, Recurrent, RecurrentImpl};
+use deepga::nn::{
+    Arch, ConvImpl, IoShape, NetConfig, Network, Recurrent, RecurrentConv, RecurrentImpl,
+};
 use std::time::Instant;
 
 /// How a target reads in the report.
@@ -19,11 +21,18 @@ pub(crate) fn verdict(ok: bool) -> &'static str {
     }
 }
 
-/// A network's name in the report: its tag, with `(direct)` for the direct convolutions.
+/// A network's name in the report: its tag, with `(direct)` for the direct convolutions
+/// and `(winograd)` for the Winograd recurrent convolutions.
 pub(crate) fn name(c: &NetConfig) -> String {
+    let wino = if c.recurrent_conv == RecurrentConv::Winograd {
+        ", winograd"
+    } else {
+        ""
+    };
     match c.conv_impl {
-        ConvImpl::Direct => format!("{} (direct)", c.tag()),
-        ConvImpl::Libtorch => c.tag(),
+        ConvImpl::Direct => format!("{} (direct{wino})", c.tag()),
+        ConvImpl::Libtorch if wino.is_empty() => c.tag(),
+        ConvImpl::Libtorch => format!("{} (winograd)", c.tag()),
     }
 }
 
@@ -200,11 +209,15 @@ const SMALL: usize = 2;
 const RELEASED: usize = 4;
 const LARGE_DIRECT: usize = 5;
 const SMALL_DIRECT: usize = 7;
+const RELEASED_DIRECT: usize = 9;
+/// The released net with the direct convolutions and the Winograd recurrent ones.
+const RELEASED_WINOGRAD: usize = 10;
 
 /// What the component measurements give the end-to-end section.
 struct Parts {
     /// large, large-rec, small, small-rec, large-rec-released with libtorch's
-    /// convolutions, then the same five with the direct convolutions.
+    /// convolutions, then the same five with the direct convolutions, then
+    /// large-rec-released with the direct and Winograd convolutions.
     cfgs: Vec<NetConfig>,
     step: f64,
     /// Forward passes of `cfgs`, then of large-rec and large-rec-released with the
@@ -213,9 +226,10 @@ struct Parts {
     mutation: f64,
 }
 
-/// The author's `released` layer alone on 32 maps of 21 x 21 (20 convolutions): the
-/// Rust kernel against libtorch's 20 `conv2d` calls, microseconds each.
-fn released_layer_us(n: usize) -> Result<(f64, f64)> {
+/// The author's `released` layer alone on 32 maps of 21 x 21 (20 convolutions):
+/// microseconds of the Rust kernel with the direct convolution, with Winograd, and of
+/// libtorch's 20 `conv2d` calls.
+fn released_layer_us(n: usize) -> Result<(f64, f64, f64)> {
     let (c, side, k) = (32usize, 21usize, deepga::nn::AUTHOR_REC_ITERS);
     let o: Vec<f32> = (0..c * side * side)
         .map(|i| ((i * 7919) % 1000) as f32 / 1000.0)
@@ -223,13 +237,21 @@ fn released_layer_us(n: usize) -> Result<(f64, f64)> {
     // Weights as `init` draws them: N(0, 1) * 0.1 / sqrt(9 C).
     let mut w = vec![0f32; c * c * 9];
     mutate(12, 0.1 / ((9 * c) as f32).sqrt(), &mut w);
-    let mut full = deepga::nn::recurrence::FullRecurrence::new(c, side, side);
     let mut out = vec![0f32; o.len()];
     let rule = deepga::nn::recurrence::FullRule::Residual;
-    let fused = time(n, || {
+    let mut us = [0f64; 2];
+    for (slot, conv) in [RecurrentConv::Direct, RecurrentConv::Winograd]
+        .into_iter()
+        .enumerate()
+    {
+        let mut full = deepga::nn::recurrence::FullRecurrence::with_conv(c, side, side, conv);
+        // The weights are prepared once (as once per individual in training).
         full.run(rule, &o, &w, &[], None, k, &mut out);
-        Ok(())
-    })?;
+        us[slot] = time(n, || {
+            full.run(rule, &o, &w, &[], None, k, &mut out);
+            Ok(())
+        })?;
+    }
     let _guard = tch::no_grad_guard();
     let x = tch::Tensor::from_slice(&o).view([1, c as i64, side as i64, side as i64]);
     let wt = tch::Tensor::from_slice(&w).view([c as i64, c as i64, 3, 3]);
@@ -240,7 +262,7 @@ fn released_layer_us(n: usize) -> Result<(f64, f64)> {
         }
         Ok(())
     })?;
-    Ok((fused, lib))
+    Ok((us[0], us[1], lib))
 }
 
 /// The preprocessed agent step, forward passes, the recurrence, the fc layer and one
@@ -266,6 +288,10 @@ fn components(opts: &BenchOptions, rows: &mut Vec<Row>) -> Result<Parts> {
     for i in 0..5 {
         cfgs.push(direct(&cfgs[i]));
     }
+    cfgs.push(NetConfig {
+        recurrent_conv: RecurrentConv::Winograd,
+        ..cfgs[RELEASED_DIRECT].clone()
+    });
     let mut others: Vec<NetConfig> = Vec::new();
     for v in [Recurrent::Thesis, Recurrent::Released] {
         let mut lt = NetConfig::new(Arch::Large, v);
@@ -324,16 +350,54 @@ fn components(opts: &BenchOptions, rows: &mut Vec<Row>) -> Result<Parts> {
         micros: rec_us,
         note: String::new(),
     });
-    let (rel_us, rel_lib_us) = released_layer_us(opts.forwards)?;
+    let (rel_us, wino_us, rel_lib_us) = released_layer_us(opts.forwards)?;
+    // The layer's bound: its 20 direct convolutions' multiply-adds (81.3 M) at the peak
+    // FMA rate; Winograd does 3.2x fewer (25 x 49 x 32 x 32 per convolution).
+    let peak = (0..3)
+        .filter_map(|_| deepga::nn::peak_fma_rate(20_000_000))
+        .fold(0f64, f64::max);
+    let (c, side, k) = (32f64, 21f64, deepga::nn::AUTHOR_REC_ITERS as f64);
+    let direct_macs = side * side * c * c * 9.0 * k;
+    let wino_macs = 25.0 * 49.0 * c * c * k;
+    let frac = |us: f64, macs: f64| {
+        if peak > 0.0 {
+            100.0 * macs / peak / (us * 1e-6)
+        } else {
+            0.0
+        }
+    };
     rows.push(Row {
         component: "released layer alone (Rust kernel, 20 convs)".into(),
         micros: rel_us,
-        note: format!("{:?}", deepga::nn::ConvKernel::best(32)),
+        note: format!(
+            "{:?}; {:.0} % of its bound ({:.1} M MACs at the peak {:.1} G/s: {:.0} us)",
+            deepga::nn::ConvKernel::best(32),
+            frac(rel_us, direct_macs),
+            direct_macs * 1e-6,
+            peak * 1e-9,
+            direct_macs / peak.max(1.0) * 1e6
+        ),
+    });
+    rows.push(Row {
+        component: "released layer alone (Winograd F(3x3,3x3))".into(),
+        micros: wino_us,
+        note: format!(
+            "{:.2}x faster than the direct kernel (target >= 2: {}); {:.0} % of the direct bound; its products ({:.1} M MACs) at {:.0} % of the peak",
+            rel_us / wino_us,
+            verdict(rel_us / wino_us >= 2.0),
+            frac(wino_us, direct_macs),
+            wino_macs * 1e-6,
+            frac(wino_us, wino_macs)
+        ),
     });
     rows.push(Row {
         component: "released layer alone (20 libtorch conv2d)".into(),
         micros: rel_lib_us,
-        note: format!("{:.2}x the kernel's time", rel_lib_us / rel_us),
+        note: format!(
+            "{:.2}x the direct kernel's time, {:.2}x Winograd's",
+            rel_lib_us / rel_us,
+            rel_lib_us / wino_us
+        ),
     });
     // The large net's fully connected layer (7744 -> 512) per input, alone and in a
     // batch of lockstep width: what lockstep evaluation saves.
@@ -376,6 +440,21 @@ fn components(opts: &BenchOptions, rows: &mut Vec<Row>) -> Result<Parts> {
         d.apply_sparse(&wt, &half, &mut y[..n]);
         Ok(())
     })?;
+    // The same pass with the weights out of the caches, as in play, where the emulator,
+    // the convolutions and the other core's work run between two passes: 64 MB of other
+    // data are written before each timed pass.
+    let mut flush = vec![0u8; 64 << 20];
+    let mut cold = Vec::new();
+    for r in 0..7u8 {
+        flush.iter_mut().for_each(|b| *b = b.wrapping_add(r | 1));
+        std::hint::black_box(&flush);
+        let t = Instant::now();
+        d.apply_sparse(&wt, &half, &mut y[..n]);
+        cold.push(t.elapsed().as_secs_f64() * 1e6);
+    }
+    cold.sort_by(|a, b| a.total_cmp(b));
+    let cold_us = cold[3];
+    drop(flush);
     rows.push(Row {
         component: "large fc layer per input, batch 1".into(),
         micros: fc_us[0],
@@ -389,6 +468,14 @@ fn components(opts: &BenchOptions, rows: &mut Vec<Row>) -> Result<Parts> {
             fc_us[0] / sparse_us,
             transpose_us / 1e3,
             first_us / 1e3
+        ),
+    });
+    rows.push(Row {
+        component: "large fc layer, batch 1, half zero, caches flushed".into(),
+        micros: cold_us,
+        note: format!(
+            "{:.2}x the warm pass (each pass after 64 MB of other data, as in play)",
+            cold_us / sparse_us
         ),
     });
     rows.push(Row {
@@ -519,6 +606,12 @@ fn end_to_end_section(
             e2e[i + 5] / e2e[i]
         );
     }
+    let wino = e2e[RELEASED_WINOGRAD] / e2e[RELEASED_DIRECT];
+    println!(
+        "large-rec-released: Winograd vs the direct recurrent convolutions (both with direct convolutions), forward {:.2}x faster, end to end {wino:.2}x (target >= 2: {})",
+        fwd[RELEASED_DIRECT] / fwd[RELEASED_WINOGRAD],
+        verdict(wino >= 2.0)
+    );
     speed_targets(opts, fwd, &e2e, rows)?;
     let share = mut_us * 1e-6 / per_individual[LARGE];
     println!(
@@ -553,6 +646,7 @@ fn speed_targets(opts: &BenchOptions, fwd: &[f64], e2e: &[f64], rows: &mut Vec<R
     for (net, lib, dir) in [
         ("large", LARGE, LARGE_DIRECT),
         ("small", SMALL, SMALL_DIRECT),
+        ("released", RELEASED, RELEASED_DIRECT),
     ] {
         let step_ms = 4e3 / e2e[dir];
         match alternative::run(net, &opts.game, frames) {
@@ -577,6 +671,15 @@ fn speed_targets(opts: &BenchOptions, fwd: &[f64], e2e: &[f64], rows: &mut Vec<R
                     micros: 1e6 / a.frames_per_second,
                     note: format!("deepga (direct) {ratio:.2}x"),
                 });
+                if dir == RELEASED_DIRECT {
+                    let w = e2e[RELEASED_WINOGRAD] / a.frames_per_second;
+                    println!(
+                        "  released with Winograd: deepga end to end {:.0} f/s = {w:.2}x the loop (target >= 2.5: {}); forward {:.2} ms",
+                        e2e[RELEASED_WINOGRAD],
+                        verdict(w >= 2.5),
+                        fwd[RELEASED_WINOGRAD] * 1e-3
+                    );
+                }
             }
             Err(e) => println!("{net}: the ale-py + PyTorch loop was not measured: {e}"),
         }
