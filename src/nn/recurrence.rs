@@ -426,8 +426,9 @@ impl FullRecurrence {
         if rule != FullRule::Residual {
             for p in 0..plane {
                 let at = at_of(p);
-                for f in 0..c {
-                    self.base[p * c + f] = mult[f] * self.cur[at + f];
+                let src = &self.cur[at..at + c];
+                for ((b, &m), &v) in self.base[p * c..(p + 1) * c].iter_mut().zip(mult).zip(src) {
+                    *b = m * v;
                 }
             }
         }
