@@ -239,9 +239,7 @@ fn the_layer_matches_the_naive_formulas_at_init_and_after_1000_mutations() {
                 }
             }
             direct.params_mut().copy_from_slice(wino.params());
-            direct
-                .input_mut(0)
-                .copy_from_slice(&wino.input_mut(0).to_vec());
+            direct.input_mut(0).copy_from_slice(wino.input_mut(0));
             let k = wino.recurrent_iters();
             let (o, maps) = wino.conv1_maps(&[k]).unwrap();
             let (o2, dmaps) = direct.conv1_maps(&[k]).unwrap();
