@@ -242,11 +242,10 @@ fn a_study_stopped_by_sigint_before_the_time_limit_requeues_and_equals_the_local
         "the study ended before the stop:\n{out}"
     );
     assert_redis_stopped(&dir);
-    // A requeued job waits about two minutes before it may start again; start it now,
-    // once the node has released the first start's allocation (an immediate restart can
-    // race the old batch step's cleanup of its spool folder).
-    cluster.wait_idle(JOB_TIMEOUT);
-    cluster.scontrol(&["update", &format!("JobId={job}"), "StartTime=now"]);
+    // A requeued job is held until its first start's job credential expires (about two
+    // minutes): slurmd refuses to launch a job id it has just killed before then ("Job N
+    // already killed, do not launch batch job", which failed this test when it forced
+    // `StartTime=now`). So the test waits for SLURM's own restart, as a user's job would.
     let out = assert_completed(&cluster, &dir, job);
     assert!(out.contains("(restart 1)"), "{out}");
     for run in RUNS {

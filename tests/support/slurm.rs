@@ -215,33 +215,6 @@ impl SlurmCluster {
         self.wait_job(id, timeout, JobInfo::is_final)
     }
 
-    /// Waits until the node is idle again (a job's allocation fully released).
-    pub fn wait_idle(&self, timeout: Duration) {
-        let t = Instant::now();
-        loop {
-            let out = self
-                .command("sinfo")
-                .args(["-h", "-N", "-o", "%T"])
-                .output()
-                .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-                .unwrap_or_default();
-            if out == "idle" {
-                return;
-            }
-            assert!(
-                t.elapsed() < timeout,
-                "the node is still {out:?} after {timeout:?}; slurmd's log:\n{}",
-                self.log_tail("slurmd.log")
-            );
-            std::thread::sleep(Duration::from_millis(200));
-        }
-    }
-
-    /// Runs `scontrol ARGS...`, panicking on failure.
-    pub fn scontrol(&self, args: &[&str]) {
-        run(self.command("scontrol").args(args), "scontrol");
-    }
-
     /// Runs `scancel ARGS...`, panicking on failure.
     pub fn scancel(&self, args: &[&str]) {
         run(self.command("scancel").args(args), "scancel");
