@@ -17,7 +17,7 @@
 //!
 //! [[variant]]
 //! name = "released"
-//! config = "{game}-recurrent.toml"
+//! config = "{game}-released.toml"
 //! set = []                          # overrides for this variant only
 //! ```
 //!

@@ -244,7 +244,7 @@ fn a_checkpoint_with_an_empty_seed_chain_is_an_error_not_a_panic() {
 fn compare_checks_what_it_compares_and_pairs_shared_episodes() {
     let models = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
     let std_eval = models.join("frostbite-small-standard.eval-thesis.json");
-    let rec_eval = models.join("frostbite-small-recurrent.eval-thesis.json");
+    let rec_eval = models.join("frostbite-small-thesis.eval-thesis.json");
     let (s, r) = (std_eval.to_str().unwrap(), rec_eval.to_str().unwrap());
     // The shipped evals share game, protocol, cap and seeds: paired tests beside the
     // thesis' unpaired ones, and the distinct scores of each side.

@@ -114,3 +114,152 @@ fn every_link_and_anchor_of_the_docs_resolves() {
     }
     assert!(broken.is_empty(), "broken links:\n{}", broken.join("\n"));
 }
+
+/// Every `deepga ...` command the docs show (in inline code or a fenced block) names a
+/// subcommand that exists, and every `--flag` written after it on that command is one
+/// its `--help` lists.
+#[test]
+fn every_command_and_flag_the_docs_show_exists_in_help() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let bin = env!("CARGO_BIN_EXE_deepga");
+    let help = |args: &[&str]| -> String {
+        let out = std::process::Command::new(bin)
+            .args(args)
+            .arg("--help")
+            .output()
+            .unwrap();
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    // The subcommands of a `Commands:` section of a help text.
+    let commands = |text: &str| -> BTreeSet<String> {
+        text.lines()
+            .skip_while(|l| !l.starts_with("Commands:"))
+            .skip(1)
+            .take_while(|l| l.starts_with("  "))
+            .filter_map(|l| l.split_whitespace().next().map(str::to_string))
+            .collect()
+    };
+    let top = commands(&help(&[]));
+    let rc = commands(&help(&["rc"]));
+    assert!(
+        top.contains("train") && rc.contains("evolve"),
+        "{top:?} {rc:?}"
+    );
+    let mut helps: std::collections::BTreeMap<String, String> = Default::default();
+    let mut bad = Vec::new();
+    let mut checked = 0;
+    for file in markdown_files(root) {
+        let text = std::fs::read_to_string(&file).unwrap();
+        let name = file.strip_prefix(root).unwrap().display().to_string();
+        for cmd in code_commands(&text) {
+            let words: Vec<&str> = cmd.split_whitespace().collect();
+            let Some(&sub) = words.get(1) else { continue };
+            // Not a command (`deepga 0.1.0+...` printed by --version, a sentence).
+            if sub == "help"
+                || !sub.chars().all(|c| c.is_ascii_lowercase() || c == '-')
+                || sub.starts_with('-')
+            {
+                continue;
+            }
+            if !top.contains(sub) {
+                bad.push(format!("{name}: `{cmd}`: no subcommand {sub:?}"));
+                continue;
+            }
+            let mut path = vec![sub];
+            if sub == "rc" {
+                match words.get(2) {
+                    None => continue,
+                    Some(w) if rc.contains(*w) => path.push(w),
+                    // `deepga rc evolve|experiment|...`: a list of subcommands.
+                    Some(w) if w.split('|').all(|s| rc.contains(s)) => continue,
+                    _ => {
+                        bad.push(format!("{name}: `{cmd}`: no rc subcommand"));
+                        continue;
+                    }
+                }
+            }
+            let key = path.join(" ");
+            let h = helps
+                .entry(key.clone())
+                .or_insert_with(|| help(&path))
+                .clone();
+            for flag in words.iter().skip(path.len() + 1) {
+                let flag =
+                    flag.trim_matches(|c: char| matches!(c, '[' | ']' | '(' | ')' | ',' | '`'));
+                let Some(flag) = flag.strip_prefix("--") else {
+                    continue;
+                };
+                let flag = flag.split(['=', '|']).next().unwrap();
+                if flag.is_empty() || !flag.chars().all(|c| c.is_ascii_alphanumeric() || c == '-') {
+                    continue;
+                }
+                checked += 1;
+                if flag != "help"
+                    && !h.contains(&format!("--{flag} "))
+                    && !h.contains(&format!("--{flag}\n"))
+                    && !h.contains(&format!("--{flag} <"))
+                {
+                    bad.push(format!("{name}: `{cmd}`: `deepga {key}` has no --{flag}"));
+                }
+            }
+        }
+    }
+    assert!(checked > 30, "checked only {checked} flags");
+    assert!(
+        bad.is_empty(),
+        "commands or flags the docs show but --help does not:\n{}",
+        bad.join("\n")
+    );
+}
+
+/// The `deepga ...` commands in a Markdown text's code: each line of a fenced block
+/// (except blocks marked ```` ```text ````, which hold program output) and each inline code
+/// span that starts a command with `deepga` (also `target/release/deepga`), cut at a
+/// shell separator (`;`, `&&`, a pipe between spaces, `#`). A table's escaped `\|` is a
+/// `|`.
+fn code_commands(text: &str) -> Vec<String> {
+    let mut spans = Vec::new();
+    let mut fenced = None;
+    for line in text.lines() {
+        if let Some(tag) = line.trim_start().strip_prefix("```") {
+            fenced = match fenced {
+                None => Some(tag.trim() == "text"),
+                Some(_) => None,
+            };
+            continue;
+        }
+        match fenced {
+            Some(true) => {}
+            Some(false) => spans.push(line.to_string()),
+            None => spans.extend(
+                line.replace("\\|", "|")
+                    .split('`')
+                    .skip(1)
+                    .step_by(2)
+                    .map(str::to_string),
+            ),
+        }
+    }
+    let mut out = Vec::new();
+    for span in spans {
+        let mut rest = span.as_str();
+        while let Some(i) = rest.find("deepga ") {
+            let before = &rest[..i];
+            let starts = before.is_empty()
+                || before.ends_with(' ')
+                || before.ends_with('/')
+                || before.ends_with('(');
+            let tail = &rest[i..];
+            let end = [" ; ", "; ", " && ", " | ", " # ", " > ", " 2>"]
+                .iter()
+                .filter_map(|s| tail.find(s))
+                .min()
+                .unwrap_or(tail.len());
+            if starts && !before.trim_end().ends_with("cd") {
+                out.push(tail[..end].trim().to_string());
+            }
+            rest = &tail["deepga ".len()..];
+        }
+    }
+    out
+}

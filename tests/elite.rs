@@ -212,9 +212,9 @@ fn gif_and_activation_pictures_decode_with_the_expected_sizes() {
 #[test]
 fn shipped_models_load_and_reproduce_their_recorded_scores() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models");
-    for name in ["frostbite-small-standard", "frostbite-small-recurrent"] {
+    for name in ["frostbite-small-standard", "frostbite-small-thesis"] {
         let (file, p) = EliteFile::load(&dir.join(format!("{name}.json"))).unwrap();
-        assert_eq!(file.net.recurrent.is_some(), name.ends_with("recurrent"));
+        assert_eq!(file.net.recurrent.is_some(), name.ends_with("thesis"));
         let recorded: serde_json::Value = serde_json::from_str(
             &std::fs::read_to_string(dir.join(format!("{name}.eval-thesis.json"))).unwrap(),
         )

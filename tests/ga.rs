@@ -292,7 +292,7 @@ fn chapter7_configs_hold_the_spec_values() {
         use deepga::nn::Recurrent;
         for (v, rec) in [
             ("standard", Recurrent::None),
-            ("recurrent", Recurrent::Released),
+            ("released", Recurrent::Released),
         ] {
             let c = Config::load(&dir.join(format!("{g}-{v}.toml")), &[]).unwrap();
             assert_eq!(

@@ -349,7 +349,18 @@ fn recurrent_dropout_is_drawn_from_the_episode_stream() {
 fn config_names_the_variants() {
     let parse =
         |v: &str| Config::from_str_with(DEFAULT_CONFIG, "d", &[format!("net.recurrent={v}")]);
-    assert_eq!(parse("true").unwrap().net.recurrent, Recurrent::Thesis);
+    // The old bare `true` is the thesis layer, and everything it makes says so: the
+    // config written back, the run folder's tag, the error text.
+    let old = parse("true").unwrap();
+    assert_eq!(old.net.recurrent, Recurrent::Thesis);
+    assert!(
+        old.to_toml().contains("recurrent = \"thesis\""),
+        "{}",
+        old.to_toml()
+    );
+    assert_eq!(old.net.tag(), "small-rec-thesis");
+    let e = parse("\"recurrent\"").unwrap_err().to_string();
+    assert!(e.contains("released") && e.contains("thesis"), "{e}");
     assert_eq!(parse("false").unwrap().net.recurrent, Recurrent::None);
     for v in Recurrent::ALL {
         let c = parse(&format!("\"{}\"", v.name())).unwrap();
@@ -379,7 +390,7 @@ fn config_names_the_variants() {
         tags,
         [
             "large",
-            "large-rec",
+            "large-rec-thesis",
             "large-rec-released",
             "large-rec-iotas",
             "large-rec-iotas-linear",

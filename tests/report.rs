@@ -160,7 +160,7 @@ fn table_from_a_synthetic_tree() {
 
     let fb = &rep.rows[1];
     assert_eq!((fb.standard.runs, fb.standard.evaluated), (2, 2));
-    let fr = fb.variant("recurrent").unwrap();
+    let fr = fb.variant("thesis").unwrap();
     assert_eq!((fr.side.runs, fr.side.evaluated), (2, 1));
     let sb = fb.standard.best.as_ref().unwrap();
     let rb = fr.side.best.as_ref().unwrap();
@@ -179,7 +179,7 @@ fn table_from_a_synthetic_tree() {
     assert_eq!(fb.published.unwrap().standard, 8640.0);
 
     let alien = &rep.rows[0];
-    assert!(alien.variant("recurrent").is_none());
+    assert!(alien.variant("thesis").is_none());
     let alien_line = rep.text.lines().find(|l| l.starts_with("Alien")).unwrap();
     assert!(alien_line.contains(" - "), "{alien_line}");
     assert!(
@@ -187,7 +187,7 @@ fn table_from_a_synthetic_tree() {
         "published column: {alien_line}"
     );
     let breakout = &rep.rows[2];
-    let br = breakout.variant("recurrent").unwrap();
+    let br = breakout.variant("thesis").unwrap();
     assert_eq!((br.side.runs, br.side.evaluated), (1, 0));
     assert!(breakout.published.is_none());
 

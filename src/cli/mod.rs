@@ -150,7 +150,7 @@ pub enum Cmd {
     Train {
         /// TOML configuration file (see configs/).
         config: Option<PathBuf>,
-        /// Override a key, e.g. --set ga.population=64 --set net.recurrent=true.
+        /// Override a key, e.g. --set ga.population=64 --set net.recurrent=released (chapter 7's recurrent layer; `thesis` is the thesis text's).
         #[arg(long = "set", value_name = "KEY=VALUE")]
         overrides: Vec<String>,
         /// Root folder of run folders.

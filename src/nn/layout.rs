@@ -124,7 +124,7 @@ impl Recurrent {
             .find(|v| v.name() == s)
             .ok_or_else(|| {
                 format!(
-                "net.recurrent = {s:?} is not a recurrent variant: use false, true or one of {}",
+                "net.recurrent = {s:?} is not a recurrent variant: use false or one of {} (true is an old name of \"thesis\"; chapter 7's recurrent net is \"released\")",
                 Self::ALL.map(|v| v.name()).join(", ")
             )
             })
@@ -236,9 +236,11 @@ impl NetConfig {
         }
     }
 
-    /// Short name used in run folders and elite files: `large`, `large-rec` (the
-    /// `thesis` layer), `large-rec-released`, `large-rec-iotas`,
-    /// `large-rec-iotas-linear`, `large-rec-evolvable`, and the same with `small`.
+    /// Short name used in run folders and elite files: `large`, `large-rec-thesis`,
+    /// `large-rec-released`, `large-rec-iotas`, `large-rec-iotas-linear`,
+    /// `large-rec-evolvable`, and the same with `small`. Every recurrent tag names its
+    /// variant (before, the `thesis` layer was a bare `large-rec`, which readers took for
+    /// chapter 7's recurrent net, `released`); readers of old `eval.json` files accept it.
     pub fn tag(&self) -> String {
         let a = match self.arch {
             Arch::Large => "large",
@@ -246,7 +248,6 @@ impl NetConfig {
         };
         match self.recurrent {
             Recurrent::None => a.to_string(),
-            Recurrent::Thesis => format!("{a}-rec"),
             v => format!("{a}-rec-{}", v.name()),
         }
     }

@@ -198,11 +198,12 @@ pub fn build_charts(
                 .iter()
                 .filter(|r| r.game == game && r.arch == arch && r.variant() == label)
                 .collect();
-            // Seeds per (chart, side): standard 0 and recurrent 1 as before; others by
+            // Seeds per (chart, side): standard 0 and thesis 1 as before; others by
             // their variant name.
             let si = match label {
                 STANDARD => 0,
-                "recurrent" => 1,
+                // `thesis` keeps the seed of its old label, `recurrent`.
+                "thesis" => 1,
                 v => 2 + (crate::seed::fnv1a(v.as_bytes()) >> 1),
             };
             let side_seed = mix64(seed ^ mix64(((ci as u64) << 1) | si));

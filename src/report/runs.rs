@@ -78,7 +78,7 @@ pub const STANDARD: &str = "standard";
 pub fn variant_order(v: &str) -> (usize, String) {
     const ORDER: [&str; 7] = [
         STANDARD,
-        "recurrent",
+        "thesis",
         "released",
         "iotas",
         "iotas-linear",
@@ -174,17 +174,21 @@ impl RawRecurrent {
     fn tag(&self, arch: &str) -> String {
         match self.name() {
             None => arch.to_string(),
-            Some("thesis") => format!("{arch}-rec"),
             Some(v) => format!("{arch}-rec-{v}"),
         }
     }
 
-    /// The table's variant label of the network: `standard`, `recurrent` (thesis) or
-    /// the variant name.
+    /// Whether `tag` is this network's, as written now or before every recurrent tag
+    /// named its variant (`large-rec` for the `thesis` layer).
+    fn matches_tag(&self, arch: &str, tag: &str) -> bool {
+        tag == self.tag(arch) || (self.name() == Some("thesis") && tag == format!("{arch}-rec"))
+    }
+
+    /// The table's variant label of the network: `standard` or the variant's name
+    /// (`thesis`, `released`, ...), the same name the config takes.
     fn label(&self) -> String {
         match self.name() {
             None => STANDARD.to_string(),
-            Some("thesis") => "recurrent".to_string(),
             Some(v) => v.to_string(),
         }
     }
@@ -306,7 +310,7 @@ pub fn load_run(dir: &Path) -> Result<RunRecord, ReportError> {
             ));
         }
         let expected = raw.net.recurrent.tag(&raw.net.arch);
-        if e.arch != expected {
+        if !raw.net.recurrent.matches_tag(&raw.net.arch, &e.arch) {
             return Err(parse_err(
                 &eval_path,
                 format!(
@@ -517,7 +521,7 @@ mod tests {
         );
         assert_eq!(r.curve, vec![(100, 1.5), (400, 3.0)]);
         assert_eq!(r.eval, None);
-        assert_eq!(r.variant(), "recurrent");
+        assert_eq!(r.variant(), "thesis");
         // Variant names and random search.
         let cases = [
             ("recurrent = \"released\"\n", "", "released"),

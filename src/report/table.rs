@@ -573,12 +573,7 @@ mod tests {
     use super::*;
 
     fn run(game: &str, rec: bool, seed: u64, scores: Option<Vec<f64>>) -> RunRecord {
-        run_v(
-            game,
-            if rec { "recurrent" } else { "standard" },
-            seed,
-            scores,
-        )
+        run_v(game, if rec { "thesis" } else { "standard" }, seed, scores)
     }
 
     fn run_v(game: &str, variant: &str, seed: u64, scores: Option<Vec<f64>>) -> RunRecord {
@@ -630,13 +625,10 @@ mod tests {
         assert_eq!(alien.game, "alien");
         assert_eq!((alien.standard.runs, alien.standard.evaluated), (3, 2));
         assert_eq!(alien.standard.best.as_ref().unwrap().seed, 2);
-        assert_eq!(
-            alien.variant("recurrent").unwrap().diff_percent,
-            Some(120.0)
-        );
+        assert_eq!(alien.variant("thesis").unwrap().diff_percent, Some(120.0));
         let krull = &rows[0];
         assert!(
-            krull.standard.best.is_none() && krull.variant("recurrent").unwrap().welch_p.is_none()
+            krull.standard.best.is_none() && krull.variant("thesis").unwrap().welch_p.is_none()
         );
         let text = render_text(&rows, false);
         let krull_line = text.lines().find(|l| l.starts_with("Krull")).unwrap();
@@ -654,17 +646,17 @@ mod tests {
             run_v("alien", "standard", 1, Some(vec![2.0, 3.0, 4.0])),
             run_v("alien", "released", 1, Some(vec![4.0, 6.0, 8.0])),
             run_v("alien", "random_search", 1, Some(vec![1.0, 1.5, 2.0])),
-            run_v("alien", "recurrent", 1, Some(vec![3.0, 3.0, 3.0])),
+            run_v("alien", "thesis", 1, Some(vec![3.0, 3.0, 3.0])),
             run_v("krull", "evolvable", 1, Some(vec![1.0, 2.0])),
         ];
         let rows = build_rows(&runs, false).unwrap();
         assert_eq!(
             table_variants(&rows),
-            ["recurrent", "released", "evolvable", "random_search"]
+            ["thesis", "released", "evolvable", "random_search"]
         );
         let alien = &rows[1];
         let names: Vec<&str> = alien.variants.iter().map(|c| c.variant.as_str()).collect();
-        assert_eq!(names, ["recurrent", "released", "random_search"]);
+        assert_eq!(names, ["thesis", "released", "random_search"]);
         assert_eq!(alien.variant("released").unwrap().diff_percent, Some(100.0));
         assert_eq!(
             alien.variant("random_search").unwrap().diff_percent,
