@@ -9,9 +9,10 @@ use crate::nn::NetConfig;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-/// Episodes played in lockstep by default. Measured here (one thread, 16 episodes of
-/// Frostbite): 1.48x the one-at-a-time rate for the Large net at 8 lanes, against 1.35x
-/// at 4 and 1.40x at 16, where the lanes' emulators no longer fit in the L2 cache.
+/// Episodes played in lockstep by default (the scores never depend on it). On an Intel
+/// Xeon with AVX-512: 1.48x the one-at-a-time rate for the Large net at 8 lanes, against
+/// 1.35x at 4 and 1.40x at 16; on an AMD Zen 3 (AVX2) 1.0-1.18x at 4 and 8, 0.9x at 16
+/// (docs/configuration.md gives the runs).
 pub const DEFAULT_LOCKSTEP: usize = 8;
 
 /// The embedded default configuration.
