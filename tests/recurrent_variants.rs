@@ -2,6 +2,10 @@
 //! parameter counts, initialisation, forward passes against a naive implementation
 //! written from the formulas in docs/networks.md and against libtorch's conv2d, the
 //! kernels' bit-identity, and the recurrent dropout's per-episode stream.
+#[path = "support/naive.rs"]
+mod naive;
+use naive::naive;
+
 use deepga::config::{Config, DEFAULT_CONFIG};
 use deepga::genome::LoadParams;
 use deepga::nn::recurrence::{conv3x3, FullRecurrence, FullRule};
@@ -76,70 +80,6 @@ fn parameter_counts_initialisation_and_iterations() {
     let v = &r.params()[w.offset..w.offset + w.len];
     let sd = (v.iter().map(|x| f64::from(*x).powi(2)).sum::<f64>() / v.len() as f64).sqrt();
     assert!((sd / f64::from(0.1 / scale) - 1.0).abs() < 0.05, "{sd}");
-}
-
-/// `conv(r)` from the formula, in f64: `sum_{i, dy, dx} W[o][i][dy][dx] r[i][y+dy-1][x+dx-1]`.
-fn naive_conv(w: &[f32], r: &[f64], c: usize, h: usize, wd: usize) -> Vec<f64> {
-    let mut out = vec![0f64; c * h * wd];
-    for o in 0..c {
-        for i in 0..c {
-            for dy in 0..3 {
-                for dx in 0..3 {
-                    let k = f64::from(w[((o * c + i) * 3 + dy) * 3 + dx]);
-                    for y in 0..h {
-                        let yy = y as i64 + dy as i64 - 1;
-                        if yy < 0 || yy as usize >= h {
-                            continue;
-                        }
-                        for x in 0..wd {
-                            let xx = x as i64 + dx as i64 - 1;
-                            if xx >= 0 && (xx as usize) < wd {
-                                out[(o * h + y) * wd + x] +=
-                                    k * r[(i * h + yy as usize) * wd + xx as usize];
-                            }
-                        }
-                    }
-                }
-            }
-        }
-    }
-    out
-}
-
-/// The variants' rules as docs/networks.md writes them (no dropout), final ReLU included.
-fn naive(
-    v: Recurrent,
-    o: &[f32],
-    w: &[f32],
-    extra: &[f32],
-    k: usize,
-    c: usize,
-    side: usize,
-) -> Vec<f64> {
-    let plane = side * side;
-    let o: Vec<f64> = o.iter().map(|&x| f64::from(x)).collect();
-    let relu = |x: f64| x.max(0.0);
-    let t: Vec<f64> = (0..o.len())
-        .map(|j| f64::from(extra.get(j / plane).copied().unwrap_or(0.0)) * o[j])
-        .collect();
-    let n: Vec<usize> = extra
-        .iter()
-        .map(|&g| ((g * k as f32).abs().round_ties_even() as usize).min(k))
-        .collect();
-    let mut r = o.clone();
-    for it in 0..k {
-        let d = naive_conv(w, &r, c, side, side);
-        r = match v {
-            Recurrent::Released => r.iter().zip(&d).map(|(a, b)| a + b).collect(),
-            Recurrent::Iotas => d.iter().zip(&t).map(|(a, b)| relu(a + b)).collect(),
-            Recurrent::IotasLinear => d.iter().zip(&t).map(|(a, b)| a + b).collect(),
-            Recurrent::Evolvable => (0..r.len())
-                .map(|j| if n[j / plane] > it { r[j] + d[j] } else { r[j] })
-                .collect(),
-            _ => unreachable!(),
-        };
-    }
-    r.into_iter().map(relu).collect()
 }
 
 fn close(a: &[f32], b: &[f64], rel: f64) -> f64 {

@@ -4,6 +4,10 @@
 //! after 1,000 mutations; every SIMD path against the portable one; a batch against each
 //! input alone; lockstep episodes against episodes alone; recorded output bits; the
 //! config key.
+#[path = "support/naive.rs"]
+mod naive;
+use naive::{naive, naive_conv};
+
 use deepga::config::{Config, DEFAULT_CONFIG};
 use deepga::eval::{Episode, Worker};
 use deepga::genome::{mutate, LoadParams};
@@ -45,64 +49,6 @@ fn fill(x: &mut [f32], seed: u64) {
         s ^= s << 17;
         *v = (s % 1000) as f32 / 1000.0;
     }
-}
-
-/// `conv(r)[o][y][x] = sum_{i, dy, dx} W[o][i][dy][dx] r[i][y+dy-1][x+dx-1]` in f64
-/// (`[c][h][w]`).
-fn naive_conv(w: &[f32], r: &[f64], c: usize, h: usize, wd: usize) -> Vec<f64> {
-    let mut out = vec![0f64; c * h * wd];
-    for o in 0..c {
-        for i in 0..c {
-            for dy in 0..3 {
-                for dx in 0..3 {
-                    let k = f64::from(w[((o * c + i) * 3 + dy) * 3 + dx]);
-                    for y in 0..h {
-                        let yy = y as i64 + dy as i64 - 1;
-                        if yy < 0 || yy as usize >= h {
-                            continue;
-                        }
-                        for x in 0..wd {
-                            let xx = x as i64 + dx as i64 - 1;
-                            if xx >= 0 && (xx as usize) < wd {
-                                out[(o * h + y) * wd + x] +=
-                                    k * r[(i * h + yy as usize) * wd + xx as usize];
-                            }
-                        }
-                    }
-                }
-            }
-        }
-    }
-    out
-}
-
-/// The variants' rules (no dropout), final ReLU included, in f64.
-fn naive(v: Recurrent, o: &[f32], w: &[f32], extra: &[f32], k: usize, c: usize) -> Vec<f64> {
-    let side = 21;
-    let plane = side * side;
-    let o: Vec<f64> = o.iter().map(|&x| f64::from(x)).collect();
-    let relu = |x: f64| x.max(0.0);
-    let t: Vec<f64> = (0..o.len())
-        .map(|j| f64::from(extra.get(j / plane).copied().unwrap_or(0.0)) * o[j])
-        .collect();
-    let n: Vec<usize> = extra
-        .iter()
-        .map(|&g| ((g * k as f32).abs().round_ties_even() as usize).min(k))
-        .collect();
-    let mut r = o.clone();
-    for it in 0..k {
-        let d = naive_conv(w, &r, c, side, side);
-        r = match v {
-            Recurrent::Released => r.iter().zip(&d).map(|(a, b)| a + b).collect(),
-            Recurrent::Iotas => d.iter().zip(&t).map(|(a, b)| relu(a + b)).collect(),
-            Recurrent::IotasLinear => d.iter().zip(&t).map(|(a, b)| a + b).collect(),
-            Recurrent::Evolvable => (0..r.len())
-                .map(|j| if n[j / plane] > it { r[j] + d[j] } else { r[j] })
-                .collect(),
-            _ => unreachable!(),
-        };
-    }
-    r.into_iter().map(relu).collect()
 }
 
 /// Worst absolute error over the largest |value| of the reference.
@@ -250,7 +196,7 @@ fn the_layer_matches_the_naive_formulas_at_init_and_after_1000_mutations() {
                 .or_else(|| l.get("recurrent.gate"))
                 .map(|e| p[e.offset..e.offset + e.len].to_vec())
                 .unwrap_or_default();
-            let want = naive(v, &o, &p[we.offset..we.offset + we.len], &extra, k, 32);
+            let want = naive(v, &o, &p[we.offset..we.offset + we.len], &extra, k, 32, 21);
             let largest = want.iter().fold(0f64, |m, x| m.max(x.abs()));
             assert!(
                 largest > 0.0 && largest.is_finite(),
