@@ -413,3 +413,26 @@ fn random_search_with_evolvable_recurrence_is_reproducible_and_resumes_exactly()
         let _ = std::fs::remove_dir_all(d);
     }
 }
+
+/// The shipped study plans expand into valid run configs: chapter 7's 120 runs (12 games
+/// x {standard, released} x 5 seeds, the released ones on the author's layer) and the
+/// README's small plan.
+#[test]
+fn shipped_study_plans_expand_into_valid_runs() {
+    use deepga::nn::Recurrent;
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let plan_path = root.join("configs/chapter7/study.toml");
+    let plan = deepga::study::load_plan(&plan_path).unwrap();
+    let runs = deepga::study::expand(&plan, &plan_path).unwrap();
+    assert_eq!(runs.len(), 120);
+    let released = runs
+        .iter()
+        .filter(|r| r.config.net.recurrent == Recurrent::Released)
+        .count();
+    assert_eq!(released, 60);
+    let plan_path = root.join("configs/try-study.toml");
+    let plan = deepga::study::load_plan(&plan_path).unwrap();
+    let runs = deepga::study::expand(&plan, &plan_path).unwrap();
+    assert_eq!(runs.len(), 4);
+    assert!(runs.iter().all(|r| r.config.ga.frame_budget == 200_000));
+}
