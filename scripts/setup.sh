@@ -104,3 +104,8 @@ ln -sfn "$ale_dir" "$here/.deps/ale-src"
 # 5. ROMs into ale_roms/, each checked against md5.json
 "$venv/bin/python" "$here/scripts/install_roms.py" "$ale_dir" "$here/ale_roms"
 log "ready (libtorch $torch_ver, ALE $ale_ver, cache $cache)"
+
+# 6. the comparison loop's venv (scripts/alternative/setup.sh: ale-py, the torch above,
+# safetensors), where tests/export.rs runs scripts/export/play.py; seconds once done
+PYTHON="$py" bash "$here/scripts/alternative/setup.sh" >/dev/null \
+  || die "scripts/alternative/setup.sh failed (see above)"

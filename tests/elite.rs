@@ -113,7 +113,7 @@ fn every_variant_exports_and_draws() {
         assert_eq!(p, q);
         let j: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&js).unwrap()).unwrap();
-        assert_eq!(j["format"], "deepga-export-v2");
+        assert_eq!(j["format"], deepga::genome::export::EXPORT_FORMAT);
         assert_eq!(j["recurrent"], v.name());
         assert_eq!(j["arch"], format!("small-rec-{}", v.name()));
         let k = j["recurrent_iters"].as_u64().unwrap();

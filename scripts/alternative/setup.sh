@@ -4,6 +4,8 @@
 # with ale-py and PyTorch, in its own venv, $DEEPGA_CACHE/alt-venv (default
 # ~/.cache/deepga/alt-venv).
 #   - ale-py==0.12.1 (the binary wheel from PyPI, with the ROMs) and numpy
+#   - safetensors==0.8.0, for scripts/export/play.py (which checks and plays a
+#     `deepga export` in this venv)
 #   - torch 2.13.0: not downloaded again; the venv reuses the wheel that
 #     scripts/setup.sh unpacked into $DEEPGA_CACHE/torch-2.13.0 (a .pth file), plus the
 #     pure-Python packages torch needs at import
@@ -23,6 +25,7 @@ here=$(cd "$(dirname "$0")/../.." && pwd)
 cache=${DEEPGA_CACHE:-$HOME/.cache/deepga}
 torch_ver=2.13.0
 ale_ver=0.12.1
+safetensors_ver=0.8.0
 torch_dir="$cache/torch-$torch_ver"
 venv="$cache/alt-venv"
 stubs="$venv/cuda-stubs"
@@ -53,9 +56,9 @@ fi
 vpy="$venv/bin/python"
 vpip() { "$vpy" -m pip --disable-pip-version-check -q "$@"; }
 
-# 3. ale-py, numpy and torch's pure-Python dependencies (the lower bounds of the torch
+# 3. ale-py, numpy, safetensors and torch's pure-Python dependencies (the lower bounds of the torch
 # wheel's METADATA; sympy pulls mpmath, jinja2 MarkupSafe)
-reqs=("ale-py==$ale_ver" "numpy" "filelock" "typing-extensions>=4.10.0" "setuptools>=77.0.3"
+reqs=("ale-py==$ale_ver" "numpy" "safetensors==$safetensors_ver" "filelock" "typing-extensions>=4.10.0" "setuptools>=77.0.3"
       "sympy>=1.13.3" "networkx>=2.5.1" "jinja2" "fsspec>=0.8.5")
 stamp="$venv/.deepga-reqs"
 if [ "$(cat "$stamp" 2>/dev/null)" != "${reqs[*]}" ]; then
@@ -277,15 +280,16 @@ EOF
   fi
 fi
 
-# 5. check: both import, torch runs a convolution on one thread
-OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 "$vpy" - >&2 <<'PY' || die "import torch, ale_py failed in $venv (see above): rm -rf $venv and rerun bash scripts/alternative/setup.sh"
-import torch, ale_py
+# 5. check: all import, torch runs a convolution on one thread
+OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 "$vpy" - >&2 <<'PY' || die "import torch, ale_py, safetensors failed in $venv (see above): rm -rf $venv and rerun bash scripts/alternative/setup.sh"
+import torch, ale_py, safetensors.torch
 torch.set_num_threads(1)
 assert torch.get_num_threads() == 1, "torch.set_num_threads(1) did not take"
 x = torch.nn.functional.conv2d(torch.ones(1, 4, 84, 84), torch.ones(32, 4, 8, 8), stride=4)
 assert x.shape == (1, 32, 20, 20)
-print("alternative setup: torch", torch.__version__, "ale_py", ale_py.__version__, "threads", torch.get_num_threads())
+print("alternative setup: torch", torch.__version__, "ale_py", ale_py.__version__, "safetensors", safetensors.__version__, "threads", torch.get_num_threads())
 PY
 [ -f "$here/scripts/alternative/loop.py" ] || die "scripts/alternative/loop.py is missing from $here"
 log "ready: run $vpy $here/scripts/alternative/loop.py --net large --frames 20000"
+log "and $vpy $here/scripts/export/play.py STEM (a deepga export --out STEM)"
 printf '%s\n' "$vpy"

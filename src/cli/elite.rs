@@ -288,12 +288,16 @@ fn scored(path: &Path, elite: bool, episodes: usize, protocol: Protocol) -> Resu
     })
 }
 
-/// Weights as safetensors plus a JSON architecture file.
+/// Weights as safetensors plus a JSON file: architecture, protocol, reference pair.
 pub fn export(elite: &Path, out: Option<PathBuf>) -> Result<()> {
     let (file, params) = load(elite)?;
     let stem = out.unwrap_or_else(|| elite.with_extension("export"));
     let (st, js) = deepga::genome::export::export(&file, &params, &stem)?;
     println!("wrote {} and {}", st.display(), js.display());
+    println!(
+        "check and play it: <alt-venv>/bin/python scripts/export/play.py {} (docs/networks.md)",
+        stem.display()
+    );
     Ok(())
 }
 

@@ -251,7 +251,9 @@ pub enum Cmd {
         #[arg(long)]
         allow_other_build: bool,
     },
-    /// Export an elite's weights (safetensors, PyTorch layout) and a JSON architecture file.
+    /// Export an elite's weights (safetensors, PyTorch layout) and a JSON file: the
+    /// architecture, the game's protocol and a reference observation with deepga's
+    /// outputs (scripts/export/play.py checks it and plays the elite with ale-py).
     Export {
         /// The elite file to export.
         elite: PathBuf,
