@@ -13,7 +13,7 @@ use std::process::Command;
 
 /// The shipped models the test exports (a rename of a shipped model is a change here).
 const STANDARD: &str = "models/frostbite-small-standard.json";
-const RECURRENT: &str = "models/frostbite-small-recurrent.json";
+const RECURRENT: &str = "models/frostbite-small-thesis.json";
 /// Episodes played on each side.
 const EPISODES: usize = 3;
 
