@@ -281,6 +281,31 @@ fn a_redis_restart_is_survived() {
 }
 
 /// A worker's one-line error (it exits non-zero).
+/// A worker that refuses run `run_id`: its one warning line, the worker still serving
+/// (alive) three registry refreshes later, without a second warning.
+fn worker_refusal(server: &RedisServer, extra: &[&str], run_id: &str) -> String {
+    let url = server.url();
+    let mut args = vec!["worker", "--redis", &url, "--threads", "1", "--quiet"];
+    args.extend_from_slice(extra);
+    let mut child = command(server, &args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let err = stderr_of(&mut child);
+    let mut p = Procs(vec![child]);
+    let needle = format!("not serving run {run_id} ");
+    wait_for("the refusal", || err.lock().unwrap().contains(&needle));
+    std::thread::sleep(Duration::from_millis(1500));
+    assert!(p.0[0].try_wait().unwrap().is_none(), "it must keep serving");
+    let text = err.lock().unwrap().clone();
+    let lines: Vec<&str> = text.lines().filter(|l| l.contains(&needle)).collect();
+    assert_eq!(lines.len(), 1, "one warning: {text}");
+    assert!(lines[0].starts_with("warning: worker "), "{text}");
+    let _ = p.0[0].kill();
+    lines[0].to_string()
+}
+
 fn worker_error(server: &RedisServer, env_password: Option<&str>) -> String {
     worker_error_with(server, env_password, &[])
 }
@@ -342,14 +367,18 @@ fn workers_refuse_other_builds_and_config_hashes() {
             .unwrap();
     };
     publish(&mut con, &run);
-    let err = worker_error(&server, None);
+    // The run is refused (one warning line), the worker keeps serving (here: nothing).
+    let line = worker_refusal(&server, &[], "r");
     assert!(
-        err.contains(&format!("deepga {other}")) && err.contains("same sources"),
-        "{err}"
+        line.contains(&format!("deepga {other}"))
+            && line.contains(&format!("deepga {}", deepga::cluster::VERSION))
+            && line.contains("same sources")
+            && line.contains("--allow-other-build"),
+        "{line}"
     );
     // --allow-other-build does not cover libtorch's convolutions (the default config's)...
-    let err = worker_error_with(&server, None, &["--allow-other-build"]);
-    assert!(err.contains("libtorch's convolutions"), "{err}");
+    let line = worker_refusal(&server, &["--allow-other-build"], "r");
+    assert!(line.contains("libtorch's convolutions"), "{line}");
     // ...and serves a run on the direct convolutions, saying so.
     let direct = Config::from_str_with(
         DEFAULT_CONFIG,
@@ -812,4 +841,215 @@ fn validation_split_to_the_pool_width_equals_the_local_run() {
     let validate: Vec<&str> = rows.lines().filter(|l| l.contains(",validate,")).collect();
     assert_eq!(validate.len(), 2 * 2, "{rows}");
     check_jobs_csv(&dir, 2, 6, 2);
+}
+
+fn sigint(child: &Child) {
+    let ok = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(ok.success());
+}
+
+/// Collects a child's stderr on a thread of its own (so it never blocks on a full pipe).
+fn stderr_of(child: &mut Child) -> std::sync::Arc<std::sync::Mutex<String>> {
+    let text = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
+    let (t, mut pipe) = (text.clone(), child.stderr.take().unwrap());
+    std::thread::spawn(move || {
+        let mut buf = [0u8; 4096];
+        while let Ok(n) = std::io::Read::read(&mut pipe, &mut buf) {
+            if n == 0 {
+                break;
+            }
+            t.lock()
+                .unwrap()
+                .push_str(&String::from_utf8_lossy(&buf[..n]));
+        }
+    });
+    text
+}
+
+fn wait_exit(child: &mut Child, what: &str) -> std::process::ExitStatus {
+    let t = Instant::now();
+    loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            return s;
+        }
+        assert!(t.elapsed() < Duration::from_secs(60), "{what} did not stop");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn ctrl_c_stops_master_and_worker_without_a_lost_connection() {
+    // The master's main thread waits on the results stream (a blocking XREAD) nearly all
+    // the time, so SIGINT lands in that call: EINTR, which used to read as "lost Redis".
+    let o = tiny(600, 1000);
+    let server = RedisServer::start_with_user("deepga", &redis_support::random_password());
+    let url = server.url();
+    let mut w = command(&server, &["worker", "--redis", &url, "--threads", "2"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let worker_err = stderr_of(&mut w);
+    let mut p = Procs(vec![w]);
+    let dir = tempdir("sigint").join("run");
+    let d = dir.display().to_string();
+    let mut m = command(&server, &master_args(&url, &d, &o))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let master_err = stderr_of(&mut m);
+    p.0.push(m);
+    wait_for("two generations", || {
+        std::fs::read_to_string(dir.join("log.csv")).is_ok_and(|l| l.lines().count() >= 3)
+    });
+    sigint(&p.0[1]);
+    let status = wait_exit(&mut p.0[1], "the master");
+    let err = master_err.lock().unwrap().clone();
+    assert!(status.success(), "master: {status:?}: {err}");
+    assert!(err.contains("Ctrl-C"), "{err}");
+    assert!(
+        !err.contains("lost Redis") && !err.contains("reconnected"),
+        "{err}"
+    );
+    assert!(
+        dir.join("checkpoint.json").exists(),
+        "stopped at a checkpoint"
+    );
+    // The worker: its threads wait on the jobs streams of a live run (one published
+    // here with no jobs), its main thread polls the registry.
+    let mut con = connection(&server);
+    let cfg = Config::from_str_with(DEFAULT_CONFIG, "test", &tiny(600, 1)).unwrap();
+    let run = deepga::cluster::RunInfo {
+        version: deepga::cluster::VERSION.into(),
+        run_id: "idle".into(),
+        session: "s1".into(),
+        config: cfg.to_toml(),
+        config_hash: cfg.hash(),
+        claim_timeout_ms: 60_000,
+    };
+    let keys = deepga::cluster::RunKeys::new("idle");
+    deepga::cluster::ensure_group(&mut con, &keys.jobs).unwrap();
+    let _: () = redis::pipe()
+        .set(&keys.info, serde_json::to_vec(&run).unwrap())
+        .set(&keys.lease, &run.session)
+        .sadd(deepga::cluster::RUNS, "idle")
+        .query(&mut con)
+        .unwrap();
+    wait_for("the worker to serve the idle run", || {
+        worker_err.lock().unwrap().contains("serving run idle")
+    });
+    std::thread::sleep(Duration::from_millis(300));
+    sigint(&p.0[0]);
+    let status = wait_exit(&mut p.0[0], "the worker");
+    let err = worker_err.lock().unwrap().clone();
+    assert!(status.success(), "worker: {status:?}: {err}");
+    assert!(err.contains("Ctrl-C: stopping"), "{err}");
+    assert!(
+        !err.contains("lost Redis") && !err.contains("reconnected"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_run_of_another_build_is_refused_and_the_other_runs_are_served() {
+    use redis::Commands;
+    let o = tiny(600, 2);
+    let local = local_run(&o, "local-mixed");
+    let server = RedisServer::start_with_user("deepga", &redis_support::random_password());
+    let mut con = connection(&server);
+    // Run "other", as a master of another build publishes it (the real key format), with
+    // one job waiting on its stream.
+    let cfg = Config::from_str_with(DEFAULT_CONFIG, "test", &tiny(600, 1)).unwrap();
+    let version = format!("{}+0000000000000000", env!("CARGO_PKG_VERSION"));
+    let info = deepga::cluster::RunInfo {
+        version: version.clone(),
+        run_id: "other".into(),
+        session: "s1".into(),
+        config: cfg.to_toml(),
+        config_hash: cfg.hash(),
+        claim_timeout_ms: 60_000,
+    };
+    let keys = deepga::cluster::RunKeys::new("other");
+    deepga::cluster::ensure_group(&mut con, &keys.jobs).unwrap();
+    let job = deepga::cluster::JobMsg {
+        version: version.clone(),
+        session: "s1".into(),
+        config_hash: cfg.hash(),
+        generation: 0,
+        phase: deepga::eval::Phase::Train,
+        pool_key: keys.pool("s1", 0, deepga::eval::Phase::Train),
+        sigma: 0.002,
+        index: 0,
+        job: deepga::eval::Job {
+            recipe: deepga::genome::Recipe::Init(1),
+            episode_seeds: vec![1],
+            frame_cap: 100,
+        },
+    };
+    let _: String = con
+        .xadd(
+            &keys.jobs,
+            "*",
+            &[("job", serde_json::to_vec(&job).unwrap())],
+        )
+        .unwrap();
+    let _: () = redis::pipe()
+        .set(&keys.info, serde_json::to_vec(&info).unwrap())
+        .set(&keys.lease, "s1")
+        .sadd(deepga::cluster::RUNS, "other")
+        .query(&mut con)
+        .unwrap();
+    let url = server.url();
+    let mut w = command(
+        &server,
+        &["worker", "--redis", &url, "--threads", "2", "--quiet"],
+    )
+    .stdout(Stdio::null())
+    .stderr(Stdio::piped())
+    .spawn()
+    .unwrap();
+    let err = stderr_of(&mut w);
+    let mut p = Procs(vec![w]);
+    wait_for("the refusal", || {
+        err.lock().unwrap().contains("not serving run other ")
+    });
+    // A run of this build on the same Redis, served to its end by the same worker.
+    let dir = tempdir("mixed").join("run");
+    master(&server, &dir, &o);
+    assert_eq!(outcome(&local), outcome(&dir));
+    assert!(p.0[0].try_wait().unwrap().is_none(), "the worker serves on");
+    let text = err.lock().unwrap().clone();
+    let lines: Vec<&str> = text
+        .lines()
+        .filter(|l| l.contains("not serving run other "))
+        .collect();
+    assert_eq!(lines.len(), 1, "one warning for the run: {text}");
+    assert!(
+        lines[0].contains(&format!("deepga {version}"))
+            && lines[0].contains(&format!("deepga {}", deepga::cluster::VERSION))
+            && lines[0].contains("--allow-other-build"),
+        "{text}"
+    );
+    assert!(!text.contains("error"), "{text}");
+    // The refused run's job was never taken: it is still there for a matching worker.
+    let pending: Vec<redis::Value> = redis::cmd("XPENDING")
+        .arg(&keys.jobs)
+        .arg(deepga::cluster::GROUP)
+        .query(&mut con)
+        .unwrap();
+    let pending: u64 = redis::from_redis_value(pending[0].clone()).unwrap();
+    assert_eq!(pending, 0, "no job of the refused run pending");
+    let left: redis::streams::StreamReadReply = con
+        .xread_options(
+            &[&keys.jobs],
+            &[">"],
+            &redis::streams::StreamReadOptions::default().group(deepga::cluster::GROUP, "probe"),
+        )
+        .unwrap();
+    assert_eq!(left.keys.len(), 1, "the job is still unread");
+    assert_eq!(left.keys[0].ids.len(), 1);
 }

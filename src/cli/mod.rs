@@ -423,7 +423,7 @@ pub fn run() -> Result<ExitCode> {
                 name,
                 simulate: false,
                 quiet,
-                stop: None,
+                stop: Some(deepga::cluster::worker::stop_on_ctrl_c()),
                 cache_mb,
                 allow_other_build,
             };

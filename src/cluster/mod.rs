@@ -336,6 +336,23 @@ pub fn is_transient(e: &RedisError) -> bool {
         || matches!(e.code(), Some("LOADING") | Some("TRYAGAIN"))
 }
 
+/// A blocking call cut short by a signal (`EINTR`): Ctrl-C's handler runs while a thread
+/// waits on Redis, and a socket with a read timeout (as every [`Link`]'s) is never
+/// restarted by `SA_RESTART` (signal(7)). Not a lost connection: [`Link::run`] reconnects
+/// without a word and tries again (the reply in flight is lost with the old connection).
+pub fn is_interrupted(e: &RedisError) -> bool {
+    use std::error::Error;
+    // redis-rs keeps the `io::Error` behind an `Arc<dyn Error>` (its `source`).
+    let Some(src) = e.source() else {
+        return false;
+    };
+    let io = src.downcast_ref::<std::io::Error>().or_else(|| {
+        src.downcast_ref::<std::sync::Arc<dyn Error + Send + Sync>>()
+            .and_then(|a| a.downcast_ref::<std::io::Error>())
+    });
+    io.is_some_and(|io| io.kind() == std::io::ErrorKind::Interrupted)
+}
+
 fn redis_err(e: RedisError) -> ClusterError {
     ClusterError::Redis(e.to_string())
 }
@@ -437,6 +454,8 @@ impl Link {
     ) -> Result<T, ClusterError> {
         let mut delay = Duration::from_millis(250);
         let mut reconnected = false;
+        // The connection was dropped after a signal, not lost: reconnect quietly.
+        let mut interrupted = false;
         loop {
             if self.con.is_none() {
                 match self.connect_once() {
@@ -444,12 +463,16 @@ impl Link {
                         self.con = Some(c);
                         reconnected = true;
                         self.reconnects += 1;
-                        eprintln!(
-                            "{}: reconnected to Redis at {}",
-                            self.who,
-                            redacted(&self.opts.url)
-                        );
+                        if !interrupted {
+                            eprintln!(
+                                "{}: reconnected to Redis at {}",
+                                self.who,
+                                redacted(&self.opts.url)
+                            );
+                        }
+                        interrupted = false;
                     }
+                    Err(e) if is_interrupted(&e) => continue,
                     Err(e) if is_transient(&e) => {
                         eprintln!(
                             "{}: Redis at {} unreachable ({e}); retrying in {:.1} s",
@@ -472,6 +495,10 @@ impl Link {
             };
             match r {
                 Ok(v) => return Ok(v),
+                Err(e) if is_interrupted(&e) => {
+                    interrupted = true;
+                    self.con = None;
+                }
                 Err(e) if is_transient(&e) => {
                     eprintln!("{}: lost Redis ({e}); reconnecting", self.who);
                     self.con = None;
@@ -588,6 +615,17 @@ mod tests {
         assert_eq!(redacted("redis://deepga:secret@h:1"), "redis://deepga@h:1");
         assert_eq!(redacted("redis://:secret@h:1"), "redis://@h:1");
         assert_eq!(redacted("rediss://h:1"), "rediss://h:1");
+    }
+
+    #[test]
+    fn an_interrupted_call_is_told_from_a_lost_connection() {
+        use std::io::{Error, ErrorKind};
+        let eintr = RedisError::from(Error::from(ErrorKind::Interrupted));
+        assert!(is_interrupted(&eintr));
+        let eintr = RedisError::from(Error::from_raw_os_error(4));
+        assert!(is_interrupted(&eintr));
+        let reset = RedisError::from(Error::from(ErrorKind::ConnectionReset));
+        assert!(!is_interrupted(&reset) && is_transient(&reset));
     }
 
     #[test]

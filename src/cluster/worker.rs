@@ -60,6 +60,25 @@ pub struct WorkerOptions {
     pub allow_other_build: bool,
 }
 
+/// The stop flag of a `deepga worker` process: the first Ctrl-C (SIGINT) sets it, and
+/// the worker stops once its threads' current jobs are played and posted (no job is left
+/// half done); a second Ctrl-C exits at once (the master reclaims what was in flight).
+pub fn stop_on_ctrl_c() -> Arc<AtomicBool> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    let installed = ctrlc::set_handler(move || {
+        if s.swap(true, Ordering::SeqCst) {
+            eprintln!("second Ctrl-C: exiting now (the master requeues the jobs in flight)");
+            std::process::exit(130);
+        }
+        eprintln!("Ctrl-C: stopping after the jobs in flight (press again to exit now)");
+    });
+    if let Err(e) = installed {
+        eprintln!("warning: Ctrl-C will end the worker at once ({e})");
+    }
+    stop
+}
+
 /// What a worker process has done.
 #[derive(Debug, Default)]
 pub struct Counters {
@@ -89,7 +108,13 @@ struct LiveRun {
 /// What the threads of a worker process share.
 struct Shared<'a> {
     opts: &'a WorkerOptions,
+    /// `worker NAME`, for messages.
+    who: String,
     runs: RwLock<Vec<Arc<LiveRun>>>,
+    /// Runs this process will not serve (another build, a config that does not hash to
+    /// its announced hash here): their infos, so that each is refused once, with one
+    /// warning, until its master publishes it anew (a resume).
+    refused: Mutex<Vec<RunInfo>>,
     cache: Mutex<BudgetCache>,
     /// Jobs being played: (jobs stream, entry id, consumer), for the heartbeat.
     inflight: Mutex<Vec<(String, String, String)>>,
@@ -118,10 +143,33 @@ impl Shared<'_> {
     fn runs(&self) -> Vec<Arc<LiveRun>> {
         self.runs.read().map(|r| r.clone()).unwrap_or_default()
     }
+
+    /// Whether this run (this session of it) was refused already.
+    fn is_refused(&self, info: &RunInfo) -> bool {
+        self.refused.lock().is_ok_and(|r| r.contains(info))
+    }
+
+    /// Refuses a run: one warning line, the run left out (its jobs are never read here,
+    /// so they stay for a worker that can play them), the other runs served as before.
+    fn refuse(&self, info: &RunInfo, e: &ClusterError) {
+        eprintln!(
+            "warning: {}: not serving run {} (its jobs stay for other workers; serving the other runs): {e}",
+            self.who, info.run_id
+        );
+        if let Ok(mut r) = self.refused.lock() {
+            r.retain(|o| o.run_id != info.run_id);
+            r.push(info.clone());
+        }
+        if let Ok(mut rs) = self.runs.write() {
+            rs.retain(|r| r.info.run_id != info.run_id);
+        }
+    }
 }
 
-/// Serves every live run until stopped (or an error: another version, another config
-/// hash).
+/// Serves every live run until stopped or an error (Redis refusing the credentials, a
+/// job whose config hash is not its run's). A run this worker cannot play bit for bit
+/// (another build, a config that hashes otherwise here) is refused with one warning
+/// line, and the other runs are served.
 pub fn serve(opts: &WorkerOptions) -> Result<Arc<Counters>, ClusterError> {
     let name = opts
         .name
@@ -142,7 +190,9 @@ pub fn serve(opts: &WorkerOptions) -> Result<Arc<Counters>, ClusterError> {
         .unwrap_or(DEFAULT_CACHE_MB_PER_THREAD * threads);
     let shared = Shared {
         opts,
+        who: who.clone(),
         runs: RwLock::new(Vec::new()),
+        refused: Mutex::new(Vec::new()),
         cache: Mutex::new(BudgetCache::new(budget_mb << 20)),
         inflight: Mutex::new(Vec::new()),
         done: AtomicBool::new(false),
@@ -258,8 +308,22 @@ fn check_version(theirs: &str, what: &str, allow_other: bool) -> Result<(), Clus
     Ok(())
 }
 
+/// Errors that refuse one run, not the worker: the run's build, its config (that does
+/// not parse or hash the same here), its environment (a ROM this machine lacks).
+fn refusable(e: &ClusterError) -> bool {
+    matches!(
+        e,
+        ClusterError::Version(_)
+            | ClusterError::ConfigHash(_)
+            | ClusterError::Config(_)
+            | ClusterError::Eval(_)
+    )
+}
+
 /// A run's info checked against this build: its version and its config hash.
-fn live_run(info: RunInfo, opts: &WorkerOptions) -> Result<LiveRun, ClusterError> {
+fn live_run(info: &RunInfo, shared: &Shared) -> Result<LiveRun, ClusterError> {
+    let opts = shared.opts;
+    let info = info.clone();
     let what = format!("run {}", info.run_id);
     check_version(&info.version, &what, opts.allow_other_build)?;
     let cfg = Config::from_str_with(&info.config, "the run's config", &[])?;
@@ -271,8 +335,8 @@ fn live_run(info: RunInfo, opts: &WorkerOptions) -> Result<LiveRun, ClusterError
             )));
         }
         eprintln!(
-            "worker: serving {what} of another build ({}, this worker is {VERSION}) with --allow-other-build: its direct convolutions give the same bits",
-            info.version
+            "{}: serving {what} of another build ({}, this worker is {VERSION}) with --allow-other-build: its direct convolutions give the same bits",
+            shared.who, info.version
         );
     }
     if cfg.hash() != info.config_hash {
@@ -336,12 +400,21 @@ fn refresh_runs(shared: &Shared, link: &mut Link) -> Result<Vec<Arc<LiveRun>>, C
         })?;
         match old.iter().find(|r| r.info == info) {
             Some(r) => now.push(r.clone()),
-            None => {
-                let r = Arc::new(live_run(info, shared.opts)?);
-                fresh.push(r.clone());
-                now.push(r);
-            }
+            None if shared.is_refused(&info) => {}
+            None => match live_run(&info, shared) {
+                Ok(r) => {
+                    let r = Arc::new(r);
+                    fresh.push(r.clone());
+                    now.push(r);
+                }
+                Err(e) if refusable(&e) => shared.refuse(&info, &e),
+                Err(e) => return Err(e),
+            },
         }
+    }
+    if let Ok(mut r) = shared.refused.lock() {
+        // A run that is gone is forgotten (a run of that id is judged anew).
+        r.retain(|o| ids.contains(&o.run_id));
     }
     let hashes: Vec<String> = now.iter().map(|r| r.info.config_hash.clone()).collect();
     if let Ok(mut c) = shared.cache.lock() {
@@ -557,7 +630,16 @@ fn play_entry(
             link.call(|con| get_json(con, &run.keys.info))?;
         match now.and_then(Result::ok) {
             Some(info) if info.session == msg.session => {
-                let fresh = Arc::new(live_run(info, shared.opts)?);
+                let fresh = match live_run(&info, shared) {
+                    Ok(r) => Arc::new(r),
+                    Err(e) if refusable(&e) => {
+                        // The job stays pending: the master requeues it for another
+                        // worker after its claim timeout.
+                        shared.refuse(&info, &e);
+                        return Ok(());
+                    }
+                    Err(e) => return Err(e),
+                };
                 if let Ok(mut rs) = shared.runs.write() {
                     for r in rs.iter_mut() {
                         if r.keys.run_id == fresh.keys.run_id {
