@@ -19,7 +19,7 @@ use crate::nn::{ConvImpl, Layout};
 use indicatif::{ProgressBar, ProgressStyle};
 use redis::streams::{StreamReadOptions, StreamReadReply};
 use redis::{Commands, Connection, RedisError};
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, RwLock};
 use std::time::{Duration, Instant};
@@ -31,7 +31,8 @@ const REGISTER_EVERY: Duration = Duration::from_secs(2);
 
 /// Default parameter-cache budget per worker thread, in MB. A node with 4 GB per core
 /// runs one thread per core: 2 GB of cached vectors per thread leaves the other half
-/// for each thread's networks (one per live run's config), emulators and the process.
+/// for each thread's players (a network and its emulators per distinct game and network
+/// setting of the live runs, shared by the runs that agree on it) and the process.
 /// That is about 125 Large-net vectors (16.2 MB each) per thread; a chapter-7 run needs
 /// about 50 at once (its 20 parents, 10 candidates and the next 20 parents, built from
 /// the parents by one mutation each), so a 2-thread worker keeps 4 such runs whole.
@@ -95,12 +96,25 @@ fn host_name() -> String {
         .unwrap_or_else(|_| "host".into())
 }
 
+/// What a thread's player ([`Worker`]: a network and its emulators) is made from: the
+/// environment a job plays on, the network config, the lockstep width. Runs that agree on
+/// these (a study's seeds of one game and architecture) share each thread's player, as
+/// one run's jobs do (its parameters are loaded per job, every episode starts from a
+/// reset), so the players cost per distinct setting, not per live run.
+#[derive(Debug, Clone, PartialEq)]
+struct Plays {
+    env: EnvConfig,
+    net: crate::nn::NetConfig,
+    lockstep: usize,
+}
+
 /// A live run as this process serves it.
 struct LiveRun {
     info: RunInfo,
-    cfg: Config,
     keys: RunKeys,
     layout: Layout,
+    /// Its players: for training and validation jobs, and for the final evaluation.
+    plays: [Plays; 2],
     /// The pool being played: its key and parameters.
     pool: Mutex<(String, Vec<Arc<Vec<f32>>>)>,
 }
@@ -351,10 +365,15 @@ fn live_run(info: &RunInfo, shared: &Shared) -> Result<LiveRun, ClusterError> {
     let io = crate::eval::io_shape(env.as_ref());
     drop(env);
     let layout = crate::nn::layout(&cfg.net, io);
+    let plays = [Phase::Train, Phase::Final].map(|phase| Plays {
+        env: job_env(&cfg, phase),
+        net: cfg.net.clone(),
+        lockstep: cfg.ga.lockstep,
+    });
     Ok(LiveRun {
+        plays,
         keys: RunKeys::new(&info.run_id),
         info,
-        cfg,
         layout,
         pool: Mutex::new((String::new(), Vec::new())),
     })
@@ -573,8 +592,8 @@ fn job_env(cfg: &Config, phase: Phase) -> EnvConfig {
 fn thread_loop(shared: &Shared, thread: usize, consumer: &str) -> Result<(), ClusterError> {
     let mut link = Link::open_quiet(&shared.opts.cluster, &format!("worker {consumer}"))?;
     let script = redis::Script::new(PICK_SCRIPT);
-    // This thread's networks, one per (config hash, final phase).
-    let mut nets: HashMap<(String, bool), Worker> = HashMap::new();
+    // This thread's players, one per setting some live run plays.
+    let mut nets: Vec<(Plays, Worker)> = Vec::new();
     let mut cursor = thread;
     while !shared.halted() {
         let runs = shared.runs();
@@ -582,7 +601,7 @@ fn thread_loop(shared: &Shared, thread: usize, consumer: &str) -> Result<(), Clu
             std::thread::sleep(Duration::from_millis(100));
             continue;
         }
-        nets.retain(|(h, _), _| runs.iter().any(|r| r.info.config_hash == *h));
+        nets.retain(|(p, _)| runs.iter().any(|r| r.plays.contains(p)));
         let r = runs.len();
         let order: Vec<String> = (0..r)
             .map(|i| runs[(cursor + i) % r].keys.jobs.clone())
@@ -605,7 +624,7 @@ fn thread_loop(shared: &Shared, thread: usize, consumer: &str) -> Result<(), Clu
 fn play_entry(
     shared: &Shared,
     link: &mut Link,
-    nets: &mut HashMap<(String, bool), Worker>,
+    nets: &mut Vec<(Plays, Worker)>,
     run: &Arc<LiveRun>,
     consumer: &str,
     stream: &str,
@@ -696,15 +715,16 @@ fn play_entry(
             })
             .collect()
     } else {
-        let final_phase = msg.phase == Phase::Final;
-        let slot = (run.info.config_hash.clone(), final_phase);
-        if !nets.contains_key(&slot) {
-            let env = job_env(&run.cfg, msg.phase);
-            let w = Worker::new(&env, &run.cfg.net, run.cfg.ga.lockstep)?;
-            nets.insert(slot.clone(), w);
-        }
-        let w = nets.get_mut(&slot).expect("inserted above");
-        w.run(&msg.job, &params, msg.sigma)?
+        let plays = &run.plays[usize::from(msg.phase == Phase::Final)];
+        let i = match nets.iter().position(|(p, _)| p == plays) {
+            Some(i) => i,
+            None => {
+                let w = Worker::new(&plays.env, &plays.net, plays.lockstep)?;
+                nets.push((plays.clone(), w));
+                nets.len() - 1
+            }
+        };
+        nets[i].1.run(&msg.job, &params, msg.sigma)?
     };
     let end = unix_seconds();
     unmark();
