@@ -194,3 +194,50 @@ fn bad_input_is_one_line_naming_the_fix() {
     assert!(!d.join("out").exists(), "nothing written");
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn split_validation_replays_one_episode_validation_jobs() {
+    let d = tmp("split");
+    let run = d.join("run");
+    run_folder(&run);
+    let r = run.display().to_string();
+    let row = |out: &Path, extra: &[&str]| {
+        let o = out.display().to_string();
+        let mut args = vec![
+            "cluster-plan",
+            &r,
+            "--workers",
+            "2",
+            "--concurrent",
+            "1",
+            "--budget",
+            "5000",
+            "--out",
+            &o,
+        ];
+        args.extend_from_slice(extra);
+        let (ok, stdout, stderr) = deepga(&args);
+        assert!(ok, "{stderr}");
+        let csv = std::fs::read_to_string(out.join("cluster-plan.csv")).unwrap();
+        (csv.lines().nth(1).unwrap().to_string(), stdout)
+    };
+    // The validate job of 2 episodes in 2 s becomes 2 jobs of 1 s: on 2 threads, train
+    // 0-3 | 0-1, 1-2, 2-3, validate 3-4 on both: 4 s a generation, 8 of 8 thread-s
+    // busy, nothing idle, 500 frames / 4 s / 2 = 62.5 frames/s per thread; 10
+    // generations = 40 s a run, 120 runs one at a time 4,800 s.
+    let (plain, stdout) = row(&d.join("out-1"), &["--split-validation"]);
+    assert_eq!(plain, "2,1,false,1.0000,0.000,0.000,4.000,62.5,40,4800");
+    assert!(
+        stdout.contains("validation split into one-episode jobs"),
+        "{stdout}"
+    );
+    // A lockstep gain of 1.5: each one-episode job takes 1.5 s, validate 3-4.5: 4.5 s a
+    // generation, 9 of 9 thread-s busy, 500 / 4.5 / 2 = 55.6 frames/s; 45 s a run.
+    let (slow, _) = row(&d.join("out-2"), &["--split-validation", "1.5"]);
+    assert_eq!(slow, "2,1,false,1.0000,0.000,0.000,4.500,55.6,45,5400");
+    // A gain that is not a positive number is a one-line error.
+    let o = d.join("out-3").display().to_string();
+    let (ok, _, stderr) = deepga(&["cluster-plan", &r, "--out", &o, "--split-validation=0"]);
+    assert!(!ok && stderr.contains("--split-validation 0"), "{stderr}");
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+}

@@ -212,6 +212,12 @@ pub enum Cmd {
         /// Output folder of cluster-plan.csv and cluster-plan.json (never overwritten).
         #[arg(long, default_value = "cluster-plan")]
         out: PathBuf,
+        /// Replay each recorded validation job of n episodes as n one-episode jobs, as
+        /// the master splits validation on a pool wider than the batch; each takes
+        /// GAIN x its share of the job's time (GAIN: the lockstep gain the split gives
+        /// up, e.g. 1.15; without a value 1).
+        #[arg(long, value_name = "GAIN", num_args = 0..=1, default_missing_value = "1")]
+        split_validation: Option<f64>,
     },
     /// Continue a run from its checkpoint.
     Resume {
@@ -402,7 +408,16 @@ pub fn run() -> Result<ExitCode> {
             plan,
             budget,
             out,
-        } => report::cluster_plan(&run_dirs, &workers, &concurrent, plan, budget, &out)?,
+            split_validation,
+        } => report::cluster_plan(
+            &run_dirs,
+            &workers,
+            &concurrent,
+            plan,
+            budget,
+            &out,
+            split_validation,
+        )?,
         Cmd::Resume {
             run_dir,
             quiet,

@@ -63,6 +63,7 @@ pub fn cluster_plan(
     plan_path: Option<PathBuf>,
     budget: Option<String>,
     out: &Path,
+    split_validation: Option<f64>,
 ) -> Result<()> {
     if let Some(w) = workers.iter().find(|w| **w == 0) {
         bail!("--workers {w}: give worker thread counts of at least 1");
@@ -70,10 +71,18 @@ pub fn cluster_plan(
     if let Some(k) = concurrent.iter().find(|k| **k == 0) {
         bail!("--concurrent {k}: give runs in flight of at least 1");
     }
-    let runs = run_dirs
+    if let Some(g) = split_validation.filter(|g| !(g.is_finite() && *g > 0.0)) {
+        bail!("--split-validation {g}: give the lockstep gain as a positive number (1 = none, e.g. 1.15)");
+    }
+    let mut runs = run_dirs
         .iter()
         .map(|d| plan::load_recorded(d))
         .collect::<Result<Vec<_>, _>>()?;
+    if let Some(gain) = split_validation {
+        for r in &mut runs {
+            plan::split_validation(r, gain);
+        }
+    }
     let budget = match budget.as_deref() {
         None => plan::CHAPTER7_BUDGET,
         Some("config") => {
@@ -117,7 +126,8 @@ pub fn cluster_plan(
         }
     }
     settings.sort();
-    let p = plan::cluster_plan(&runs, &settings, budget, study_runs);
+    let mut p = plan::cluster_plan(&runs, &settings, budget, study_runs);
+    p.split_validation = split_validation;
     // The files first: an existing one is refused before anything is printed.
     let (csv, json) = plan::write_plan(&p, out)?;
     print!("{}", plan::render_text(&p));

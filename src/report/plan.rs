@@ -64,11 +64,55 @@ pub struct Job {
     pub seconds: f64,
     /// Frames its episodes played.
     pub frames: u64,
+    /// Its episodes.
+    pub episodes: u64,
 }
 
 impl Job {
+    /// A job of one episode.
     pub fn new(seconds: f64, frames: u64) -> Self {
-        Self { seconds, frames }
+        Self::of(seconds, frames, 1)
+    }
+
+    /// A job of `episodes` episodes.
+    pub fn of(seconds: f64, frames: u64, episodes: u64) -> Self {
+        Self {
+            seconds,
+            frames,
+            episodes,
+        }
+    }
+}
+
+/// The lockstep gain `--split-validation` assumes without a value: none, each
+/// one-episode job takes its share `d / n` of the recorded job.
+pub const DEFAULT_SPLIT_GAIN: f64 = 1.0;
+
+/// Models a cluster wider than the validation batch, where the master splits validation
+/// into one-episode jobs (`docs/cluster.md`): each recorded validation job of `n`
+/// episodes lasting `d` seconds becomes `n` jobs of one episode, each `d x gain / n`
+/// seconds, its frames shared out evenly (the remainder to the first ones).
+///
+/// `jobs.csv` has frames and time per job, not per episode, so the share is an even
+/// one (which never makes the batch wait for a job's longest episode: optimistic where
+/// the barriers are not covered). A lockstep job plays its episodes together, one
+/// batched forward pass per step: 1.48x the one-at-a-time rate at 8 lanes for the Large
+/// net ([`crate::config::DEFAULT_LOCKSTEP`]), less over a whole job whose lanes idle as
+/// its shorter episodes end. `gain` is that factor, which the split gives up (1 = none).
+/// Train and final jobs are one episode each on a wide cluster already, and are kept.
+pub fn split_validation(run: &mut RecordedRun, gain: f64) {
+    for g in &mut run.generations {
+        g.validate = g
+            .validate
+            .iter()
+            .flat_map(|j| {
+                let n = j.episodes.max(1);
+                (0..n).map(move |i| {
+                    let frames = j.frames / n + u64::from(i < j.frames % n);
+                    Job::of(j.seconds * gain / n as f64, frames, 1)
+                })
+            })
+            .collect();
     }
 }
 
@@ -218,7 +262,7 @@ pub fn parse_jobs(path: &Path, text: &str) -> Result<(Vec<Generation>, Vec<Job>)
         let bad = |what: &str, v: &str| parse_err(path, format!("line {n}: {what} {v:?}"));
         let generation: u64 = f[0].parse().map_err(|_| bad("generation", f[0]))?;
         let job: usize = f[2].parse().map_err(|_| bad("job", f[2]))?;
-        let _episodes: u64 = f[3].parse().map_err(|_| bad("episodes", f[3]))?;
+        let episodes: u64 = f[3].parse().map_err(|_| bad("episodes", f[3]))?;
         let frames: u64 = f[4].parse().map_err(|_| bad("frames", f[4]))?;
         let (s, e) = (f[f.len() - 2], f[f.len() - 1]);
         let start: f64 = s.parse().map_err(|_| bad("start", s))?;
@@ -229,7 +273,7 @@ pub fn parse_jobs(path: &Path, text: &str) -> Result<(Vec<Generation>, Vec<Job>)
                 format!("line {n}: end {e} before start {s}"),
             ));
         }
-        let rec = Job::new(end - start, frames);
+        let rec = Job::of(end - start, frames, episodes);
         let slot = match f[1] {
             "train" => &mut batches.entry(generation).or_default()[0],
             "validate" => &mut batches.entry(generation).or_default()[1],
@@ -591,6 +635,9 @@ pub struct ClusterPlan {
     pub study_runs: usize,
     /// Generations per run slot in the measured window (S).
     pub measured_generations: usize,
+    /// The lockstep gain of `--split-validation` when the recordings' validation jobs
+    /// were split into one-episode jobs ([`split_validation`]).
+    pub split_validation: Option<f64>,
     pub rows: Vec<PlanRow>,
 }
 
@@ -660,6 +707,7 @@ pub fn cluster_plan(
         budget,
         study_runs,
         measured_generations: opts.generations,
+        split_validation: None,
         rows,
     }
 }
@@ -731,8 +779,14 @@ pub fn render_text(plan: &ClusterPlan) -> String {
     let widths: Vec<usize> = (0..head.len())
         .map(|c| rows.iter().map(|r| r[c].len()).max().unwrap_or(0))
         .collect();
+    let split = match plan.split_validation {
+        Some(g) => format!(
+            "; validation split into one-episode jobs, each {g}x its share of the recorded job"
+        ),
+        None => String::new(),
+    };
     let mut out = format!(
-        "cluster plan from {} run folder(s): one run of {:.3e} frames, a study of {} runs; \
+        "cluster plan from {} run folder(s): one run of {:.3e} frames, a study of {} runs{split}; \
          idle in seconds of the whole pool per barrier; * = the K `deepga study` picks\n",
         plan.runs.len(),
         plan.budget as f64,
@@ -936,7 +990,7 @@ mod tests {
         let (gens, fin) = parse_jobs(p, &text).unwrap();
         assert_eq!(gens.len(), 2);
         assert_eq!(gens[0].train, vec![Job::new(2.0, 20), Job::new(1.5, 10)]);
-        assert_eq!(gens[0].validate, vec![Job::new(1.0, 80)]);
+        assert_eq!(gens[0].validate, vec![Job::of(1.0, 80, 8)]);
         assert_eq!(gens[1].train, vec![Job::new(0.25, 5)]);
         assert!(gens[1].validate.is_empty());
         assert_eq!(fin, vec![Job::new(1.0, 3)]);
@@ -960,6 +1014,40 @@ mod tests {
             let e = parse_jobs(p, &text).unwrap_err().to_string();
             assert!(e.contains(want) && !e.contains('\n'), "{bad}: {e}");
         }
+    }
+
+    #[test]
+    fn split_validation_shares_each_job_out_by_episode() {
+        let mut r = run(vec![(vec![1.0], vec![])], 100.0);
+        // Two validation jobs: 3 episodes in 6 s (frames 10), 2 episodes in 1 s (frames 4).
+        r.generations[0].validate = vec![Job::of(6.0, 10, 3), Job::of(1.0, 4, 2)];
+        let mut plain = r.clone();
+        split_validation(&mut plain, 1.0);
+        // 6 / 3 = 2 s each, frames 10 = 4 + 3 + 3; 1 / 2 = 0.5 s each, frames 2 + 2.
+        assert_eq!(
+            plain.generations[0].validate,
+            vec![
+                Job::new(2.0, 4),
+                Job::new(2.0, 3),
+                Job::new(2.0, 3),
+                Job::new(0.5, 2),
+                Job::new(0.5, 2),
+            ]
+        );
+        // A lockstep gain of 1.2: one at a time, each episode takes 1.2x its share.
+        let mut slow = r.clone();
+        split_validation(&mut slow, 1.2);
+        let secs: Vec<f64> = slow.generations[0]
+            .validate
+            .iter()
+            .map(|j| j.seconds)
+            .collect();
+        assert_eq!(secs, vec![2.4, 2.4, 2.4, 0.6, 0.6]);
+        // Train jobs are untouched; the frames are all kept.
+        assert_eq!(slow.generations[0].train, r.generations[0].train);
+        // On 5 threads the validate batch drops from 6 s (its longest job) to 2 s.
+        assert_eq!(makespan(&r.generations[0].validate, 5), 6.0);
+        assert_eq!(makespan(&plain.generations[0].validate, 5), 2.0);
     }
 
     #[test]
