@@ -96,9 +96,10 @@ pub const DEFAULT_SPLIT_GAIN: f64 = 1.0;
 /// `jobs.csv` has frames and time per job, not per episode, so the share is an even
 /// one (which never makes the batch wait for a job's longest episode: optimistic where
 /// the barriers are not covered). A lockstep job plays its episodes together, one
-/// batched forward pass per step: 1.48x the one-at-a-time rate at 8 lanes for the Large
-/// net ([`crate::config::DEFAULT_LOCKSTEP`]), less over a whole job whose lanes idle as
-/// its shorter episodes end. `gain` is that factor, which the split gives up (1 = none).
+/// batched forward pass per step: at 8 lanes for the Large net 1.12-1.18x the
+/// one-at-a-time rate on an AMD Zen 3, 1.48x on an Intel Xeon with AVX-512
+/// ([`crate::config::DEFAULT_LOCKSTEP`]), less over a whole job whose lanes idle as its
+/// shorter episodes end. `gain` is that factor, which the split gives up (1 = none).
 /// Train and final jobs are one episode each on a wide cluster already, and are kept.
 pub fn split_validation(run: &mut RecordedRun, gain: f64) {
     for g in &mut run.generations {
