@@ -9,6 +9,8 @@
 #   - PyPI torch==2.13.0 (--no-deps) for libtorch, used by tch 0.26
 #   - the ale-py==0.12.1 sdist: ALE C++ sources and ROMs
 #   - PyPI tensorboard in the venv (the tests read deepga's event files with it)
+#   - PyPI rliable and scipy in the venv (tests/across_seeds.rs checks deepga's
+#     across-seeds statistics against them)
 #   - Debian chromium (the HTML report's test renders it headless)
 # Heavy downloads live in a cache shared by all clones ($DEEPGA_CACHE, default
 # ~/.cache/deepga); the repository gets symlinks in .deps/ and verified ROMs in ale_roms/.
@@ -67,6 +69,20 @@ ln -sfn "$venv" "$here/.deps/venv"
 "$venv/bin/python" -c "import tensorboard" 2>/dev/null || {
   log "installing tensorboard into $venv"
   vpip install "tensorboard>=2.20,<3" || die "pip install tensorboard failed: check access to PyPI"
+}
+# rliable (Agarwal et al. 2021) and scipy: the reference of tests/across_seeds.rs.
+# arch (rliable's bootstrap) 7.2 fails to import with pandas 3 (deprecate_kwarg), so
+# pandas stays at 2.3.
+py_pins="rliable==1.2.0 scipy==1.17.1 arch==7.2.0 pandas==2.3.3"
+"$venv/bin/python" - $py_pins 2>/dev/null <<'PY' || {
+import sys
+from importlib.metadata import version
+import rliable.library  # imports arch.bootstrap and pandas
+sys.exit(any(version(n) != v for n, v in (p.split("==") for p in sys.argv[1:])))
+PY
+  log "installing $py_pins into $venv"
+  # shellcheck disable=SC2086
+  vpip install $py_pins || die "pip install $py_pins failed: check access to PyPI"
 }
 
 # 3. libtorch from the torch wheel

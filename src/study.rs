@@ -521,6 +521,7 @@ fn clear_report(out: &Path) -> Result<(), StudyError> {
         let name = e.file_name().to_string_lossy().to_string();
         let ours = name == report::TABLE_CSV
             || name == report::TABLE_MD
+            || report::SEEDS_FILES.contains(&name.as_str())
             || name == report::html::REPORT_HTML
             || p.extension().is_some_and(|x| x == "png");
         if ours && p.is_file() {

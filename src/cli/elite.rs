@@ -240,9 +240,80 @@ pub fn compare(
         );
     }
     println!(
-        "note: these episodes differ only in their no-op starts, and each elite was selected on its own validation episodes: the p-values are about these two elites, not about the architectures (compare runs across seeds for that; docs/statistics.md)"
+        "note: these episodes differ only in their no-op starts, and each elite was selected on its own validation episodes: the p-values are about these two elites, not about the architectures (compare runs across seeds for that: `deepga compare --runs-a DIR... --runs-b DIR...`; docs/statistics.md)"
     );
     Ok(())
+}
+
+/// `compare --runs-a ... --runs-b ...`: two sets of runs across seeds
+/// ([`deepga::report::seeds::compare_run_sets`]), printed as text.
+pub fn compare_runs(
+    a: &[PathBuf],
+    b: &[PathBuf],
+    opts: &deepga::report::seeds::SeedOptions,
+) -> Result<()> {
+    use deepga::report::seeds;
+    let ra = run_set("--runs-a", a)?;
+    let rb = run_set("--runs-b", b)?;
+    let canon = |r: &deepga::report::RunRecord| std::fs::canonicalize(&r.dir).ok();
+    let b_dirs: Vec<_> = rb.iter().filter_map(canon).collect();
+    if let Some(r) = ra
+        .iter()
+        .find(|r| canon(r).is_some_and(|d| b_dirs.contains(&d)))
+    {
+        bail!(
+            "{} is on both sides (--runs-a and --runs-b): give each run folder to one side",
+            r.dir.display()
+        );
+    }
+    let s = seeds::compare_run_sets(&ra, &rb, opts)?;
+    if s.rows.is_empty() {
+        bail!(
+            "no game and network size has runs with an eval.json on both sides ({} run folders in --runs-a, {} in --runs-b): evaluate the runs' elites, or give runs of the same games",
+            ra.len(),
+            rb.len()
+        );
+    }
+    print!("{}", seeds::render_text(&s));
+    println!(
+        "A: {} run folders from {}; B: {} from {}",
+        ra.len(),
+        list(a),
+        rb.len(),
+        list(b)
+    );
+    Ok(())
+}
+
+fn list(dirs: &[PathBuf]) -> String {
+    dirs.iter()
+        .map(|d| d.display().to_string())
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// The runs of one side of `compare --runs-a/--runs-b`: each DIR a run folder or a tree
+/// searched for run folders; a DIR without any is an error. Sorted by path, each once.
+fn run_set(flag: &str, dirs: &[PathBuf]) -> Result<Vec<deepga::report::RunRecord>> {
+    use deepga::report::runs::{is_run_dir, load_run, load_runs};
+    let mut runs = Vec::new();
+    for d in dirs {
+        let found = if is_run_dir(d) {
+            vec![load_run(d)?]
+        } else {
+            load_runs(d)?
+        };
+        if found.is_empty() {
+            bail!(
+                "{flag} {}: no run folders (folders with config.toml and log.csv) at or below it",
+                d.display()
+            );
+        }
+        runs.extend(found);
+    }
+    runs.sort_by(|x, y| x.dir.cmp(&y.dir));
+    runs.dedup_by(|x, y| x.dir == y.dir);
+    Ok(runs)
 }
 
 /// Whether `path` is an elite file (its `format` field), as opposed to an eval JSON.

@@ -73,12 +73,31 @@ pub enum Cmd {
         out: Option<PathBuf>,
     },
     /// Compare two elites (or two eval JSONs): means, difference, Welch and Mann-Whitney p,
-    /// and the paired tests when both played the same episode seeds.
+    /// and the paired tests when both played the same episode seeds. Or, with --runs-a
+    /// DIR... --runs-b DIR..., two sets of runs across seeds (each run's eval.json mean
+    /// one sample): per game the mean, IQM, difference of means and P(B > A) with
+    /// stratified-bootstrap 95 % CIs, Welch and Mann-Whitney over runs, then over games.
     Compare {
         /// Standard elite or its eval JSON.
-        a: PathBuf,
+        #[arg(required_unless_present = "runs_a")]
+        a: Option<PathBuf>,
         /// Recurrent elite or its eval JSON.
-        b: PathBuf,
+        #[arg(required_unless_present = "runs_a")]
+        b: Option<PathBuf>,
+        /// Across seeds: side A's run folders or results trees (searched for run
+        /// folders), instead of A and B.
+        #[arg(long, num_args = 1.., value_name = "DIR", requires = "runs_b",
+              conflicts_with_all = ["a", "b", "episodes", "protocol", "allow_mismatch"])]
+        runs_a: Vec<PathBuf>,
+        /// Across seeds: side B's run folders or results trees (compared with A).
+        #[arg(long, num_args = 1.., value_name = "DIR", requires = "runs_a")]
+        runs_b: Vec<PathBuf>,
+        /// Bootstrap resamples of the across-seeds CIs (with --runs-a; default 50000).
+        #[arg(long, requires = "runs_a")]
+        reps: Option<usize>,
+        /// Seed of the across-seeds bootstrap (with --runs-a; default 1).
+        #[arg(long, requires = "runs_a")]
+        seed: Option<u64>,
         /// Episodes when an elite has to be evaluated (default 30; refused with two eval
         /// files, which were scored already).
         #[arg(long)]
@@ -100,7 +119,10 @@ pub enum Cmd {
         #[arg(long, default_value_t = 10_000)]
         worlds: usize,
     },
-    /// Thesis Table 7.2 from a tree of run folders (text, CSV and Markdown).
+    /// Thesis Table 7.2 from a tree of run folders (text, CSV and Markdown): the thesis'
+    /// test (best elite per side, 30 episodes), then every variant against the standard
+    /// net across seeds (IQM, difference of means, P(improvement) with bootstrap CIs,
+    /// Welch and Mann-Whitney over runs; per game and over games).
     Table {
         /// A results tree: any folder holding run folders (searched recursively).
         results: PathBuf,
@@ -110,6 +132,12 @@ pub enum Cmd {
         /// Add the thesis' published numbers.
         #[arg(long)]
         published: bool,
+        /// Bootstrap resamples of the across-seeds CIs.
+        #[arg(long, default_value_t = deepga::report::seeds::DEFAULT_REPS)]
+        reps: usize,
+        /// Seed of the across-seeds bootstrap.
+        #[arg(long, default_value_t = deepga::report::seeds::DEFAULT_SEED)]
+        seed: u64,
     },
     /// Thesis Figure 7.2 per game from a tree of run folders (PNG).
     Plot {
@@ -356,16 +384,37 @@ pub fn run() -> Result<ExitCode> {
         Cmd::Compare {
             a,
             b,
+            runs_a,
+            runs_b,
+            reps,
+            seed,
             episodes,
             protocol,
             allow_mismatch,
-        } => elite::compare(&a, &b, episodes, protocol, allow_mismatch)?,
+        } => match (a, b) {
+            (Some(a), Some(b)) => elite::compare(&a, &b, episodes, protocol, allow_mismatch)?,
+            _ => {
+                let defaults = deepga::report::seeds::SeedOptions::default();
+                let opts = deepga::report::seeds::SeedOptions {
+                    reps: reps.unwrap_or(defaults.reps),
+                    seed: seed.unwrap_or(defaults.seed),
+                };
+                elite::compare_runs(&runs_a, &runs_b, &opts)?
+            }
+        },
         Cmd::Robustness { elite, worlds } => elite::robustness(&elite, worlds)?,
         Cmd::Table {
             results,
             out,
             published,
-        } => report::table(&results, out, published)?,
+            reps,
+            seed,
+        } => report::table(
+            &results,
+            out,
+            published,
+            &deepga::report::seeds::SeedOptions { reps, seed },
+        )?,
         Cmd::Plot { results, out, seed } => report::plot(&results, out, seed)?,
         Cmd::Status {
             results,

@@ -4,12 +4,27 @@ use anyhow::{bail, Result};
 use deepga::report::plan;
 use std::path::{Path, PathBuf};
 
-/// Thesis Table 7.2 (text on stdout, CSV and Markdown files).
-pub fn table(results: &Path, out: Option<PathBuf>, published: bool) -> Result<()> {
+/// Thesis Table 7.2 and the across-seeds comparison (text on stdout, CSV, Markdown and
+/// JSON files).
+pub fn table(
+    results: &Path,
+    out: Option<PathBuf>,
+    published: bool,
+    seeds: &deepga::report::seeds::SeedOptions,
+) -> Result<()> {
     let out = out.unwrap_or_else(|| results.join("report"));
-    let t = deepga::report::table(results, &out, published)?;
+    let t = deepga::report::table_with(results, &out, published, seeds)?;
     print!("{}", t.text);
-    println!("wrote {} and {}", t.csv_path.display(), t.md_path.display());
+    let [a, b, c, d] = &t.seeds_paths;
+    println!(
+        "wrote {}, {}, {}, {}, {} and {}",
+        t.csv_path.display(),
+        t.md_path.display(),
+        a.display(),
+        b.display(),
+        c.display(),
+        d.display()
+    );
     Ok(())
 }
 

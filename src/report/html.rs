@@ -2,12 +2,14 @@
 //! opens from disk with no server and no network (no script, no external style, font
 //! or image: the charts and GIFs are embedded as `data:` URIs, so the one file can be
 //! sent to a colleague). It holds Table 7.2 (the cells of `deepga table`, the published
-//! columns when asked), Figure 7.2 per game and network (the charts of `deepga plot`,
+//! columns when asked), the across-seeds tables of `deepga table` (default bootstrap
+//! settings), Figure 7.2 per game and network (the charts of `deepga plot`,
 //! bootstrap seed 1 as `study` uses), the per-run table of `deepga status`, and each
 //! run's elite GIF where one was made (`*.gif` files in the run folder, e.g. from
 //! `deepga play --elite RUN/elite.json --gif RUN/elite.gif`).
 use super::plot::{build_charts, chart_file_name, chart_png, CurveOptions};
 use super::runs::{display_game, load_runs};
+use super::seeds::{self, across_seeds, SeedOptions};
 use super::status::{bar, budget_text, elite_text, fmt_duration, status, RunState};
 use super::table::{build_rows, display_table};
 use super::{write_new, ReportError};
@@ -65,6 +67,24 @@ fn gifs(dir: &Path) -> Vec<PathBuf> {
     v
 }
 
+/// A `<table id="{id}">` of text cells, numbers right-aligned.
+fn html_table(h: &mut String, id: &str, header: &[String], body: &[Vec<String>]) {
+    let _ = write!(h, "<table id=\"{id}\"><thead><tr>");
+    for c in header {
+        let _ = write!(h, "<th>{}</th>", esc(c));
+    }
+    h.push_str("</tr></thead><tbody>\n");
+    for r in body {
+        h.push_str("<tr>");
+        for c in r {
+            let class = if numeric(c) { " class=\"num\"" } else { "" };
+            let _ = write!(h, "<td{class}>{}</td>", esc(c));
+        }
+        h.push_str("</tr>\n");
+    }
+    h.push_str("</tbody></table>\n");
+}
+
 /// The page's HTML for the results tree `root`.
 pub fn render(root: &Path, published: bool) -> Result<String, ReportError> {
     let runs = load_runs(root)?;
@@ -95,21 +115,17 @@ pub fn render(root: &Path, published: bool) -> Result<String, ReportError> {
     );
 
     h.push_str("<h2 id=\"table\">Table 7.2: every variant against the standard network</h2>\n");
-    h.push_str("<p>Mean of the final elites' evaluations (the best run per side), the difference in percent, Welch's and Mann-Whitney's p (two-sided); the cells of <code>deepga table</code>.</p>\n");
-    h.push_str("<table id=\"table72\"><thead><tr>");
-    for c in &header {
-        let _ = write!(h, "<th>{}</th>", esc(c));
-    }
-    h.push_str("</tr></thead><tbody>\n");
-    for r in &body {
-        h.push_str("<tr>");
-        for c in r {
-            let class = if numeric(c) { " class=\"num\"" } else { "" };
-            let _ = write!(h, "<td{class}>{}</td>", esc(c));
-        }
-        h.push_str("</tr>\n");
-    }
-    h.push_str("</tbody></table>\n");
+    h.push_str("<p>The thesis' test: best of 5 elites, 30 episodes each. Mean of the final elites' evaluations (the best run per side), the difference in percent, Welch's and Mann-Whitney's p (two-sided) over that elite's episodes; the cells of <code>deepga table</code>.</p>\n");
+    html_table(&mut h, "table72", &header, &body);
+
+    let across = across_seeds(&runs, &SeedOptions::default())?;
+    h.push_str("<h2 id=\"seeds\">Across seeds: every run one sample</h2>\n");
+    let _ = writeln!(h, "<p>{}.</p>", esc(&seeds::caption(&across)));
+    let (sh, sb) = seeds::display_rows(&across);
+    html_table(&mut h, "across-seeds", &sh, &sb);
+    let _ = writeln!(h, "<p>{}.</p>", esc(seeds::aggregate_caption()));
+    let (ah, ab) = seeds::display_aggregates(&across);
+    html_table(&mut h, "across-seeds-aggregate", &ah, &ab);
 
     h.push_str("<h2 id=\"curves\">Figure 7.2: median elite score over runs against frames</h2>\n");
     for c in &charts {

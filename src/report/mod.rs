@@ -3,6 +3,8 @@
 //! - [`runs`] finds the trainer's run folders and reads them into [`RunRecord`]s.
 //! - [`stats`] has the tests and summaries (Welch, Mann–Whitney, bootstrap median CI).
 //! - [`mod@table`] builds Table 7.2 (text, CSV, Markdown); [`table()`] is the entry point.
+//! - [`seeds`] compares the same variants across seeds (every run one sample: IQM,
+//!   stratified-bootstrap CIs, probability of improvement); [`table()`] writes it too.
 //! - [`mod@plot`] draws one learning-curve PNG per game; [`plot()`] is the entry point.
 //! - [`mod@plan`] replays recorded job times through a cluster (`deepga cluster-plan`).
 //!
@@ -15,6 +17,7 @@ pub mod html;
 pub mod plan;
 pub mod plot;
 pub mod runs;
+pub mod seeds;
 pub mod stats;
 pub mod status;
 pub mod table;
@@ -101,39 +104,86 @@ pub struct TableReport {
     pub csv_path: PathBuf,
     /// The Markdown file written.
     pub md_path: PathBuf,
+    /// The across-seeds comparison ([`seeds::across_seeds`]).
+    pub seeds: seeds::AcrossSeeds,
+    /// Its files: per-game CSV, aggregate CSV, Markdown, JSON.
+    pub seeds_paths: [PathBuf; 4],
 }
 
 /// Name of the CSV table file.
 pub const TABLE_CSV: &str = "table.csv";
 /// Name of the Markdown table file.
 pub const TABLE_MD: &str = "table.md";
+/// The across-seeds files of [`table()`]: per game (CSV), over games (CSV), both
+/// (Markdown, JSON).
+pub const SEEDS_FILES: [&str; 4] = [
+    "across-seeds.csv",
+    "across-seeds-aggregate.csv",
+    "across-seeds.md",
+    "across-seeds.json",
+];
+
+/// The caption of the thesis' own test in `deepga table`'s text (Table 7.2's columns).
+pub const THESIS_TEST_CAPTION: &str = "Thesis' test (Table 7.2): best of 5 elites, 30 episodes each: each side's best run by its eval.json mean, Welch and Mann-Whitney over that elite's episodes (optimistic: docs/statistics.md)";
 
 /// Builds Table 7.2 from the runs below `root`, writes `table.csv` and `table.md` into
-/// `out_dir` (created if missing) and returns the rows and the text table.
+/// `out_dir` (created if missing) and returns the rows and the text table; with the
+/// across-seeds comparison of the default [`seeds::SeedOptions`] (see [`table_with`]).
 ///
 /// With `published`, the thesis' published columns are added. Fails with
 /// [`ReportError::OutputExists`] if either file exists already (nothing is written then).
 pub fn table(root: &Path, out_dir: &Path, published: bool) -> Result<TableReport, ReportError> {
+    table_with(root, out_dir, published, &seeds::SeedOptions::default())
+}
+
+/// [`table()`] with the bootstrap settings of the across-seeds part: besides
+/// `table.csv` and `table.md`, writes [`SEEDS_FILES`]; the text holds both tables, the
+/// thesis' test first, each under its caption. Nothing is written when any file exists.
+pub fn table_with(
+    root: &Path,
+    out_dir: &Path,
+    published: bool,
+    opts: &seeds::SeedOptions,
+) -> Result<TableReport, ReportError> {
     let runs = load_runs(root)?;
     if runs.is_empty() {
         return Err(ReportError::NoRuns(root.to_path_buf()));
     }
     let rows = table::build_rows(&runs, published)?;
-    let text = table::render_text(&rows, published);
+    let across = seeds::across_seeds(&runs, opts)?;
+    let text = format!(
+        "{THESIS_TEST_CAPTION}\n{}\n{}",
+        table::render_text(&rows, published),
+        seeds::render_text(&across)
+    );
     let csv_path = out_dir.join(TABLE_CSV);
     let md_path = out_dir.join(TABLE_MD);
-    refuse_existing(&[&csv_path, &md_path])?;
+    let seeds_paths = SEEDS_FILES.map(|f| out_dir.join(f));
+    let mut all: Vec<&Path> = vec![&csv_path, &md_path];
+    all.extend(seeds_paths.iter().map(PathBuf::as_path));
+    refuse_existing(&all)?;
     create_dir(out_dir)?;
     write_new(&csv_path, table::render_csv(&rows, published).as_bytes())?;
     write_new(
         &md_path,
         table::render_markdown(&rows, published).as_bytes(),
     )?;
+    let contents = [
+        seeds::render_csv(&across),
+        seeds::render_aggregate_csv(&across),
+        seeds::render_markdown(&across),
+        seeds::render_json(&across),
+    ];
+    for (path, text) in seeds_paths.iter().zip(contents) {
+        write_new(path, text.as_bytes())?;
+    }
     Ok(TableReport {
         rows,
         text,
         csv_path,
         md_path,
+        seeds: across,
+        seeds_paths,
     })
 }
 

@@ -475,6 +475,99 @@ pub fn bootstrap_median_ci(
     ))
 }
 
+/// The interquartile mean: the mean of the middle values once `floor(n / 4)` values are
+/// cut from each end of the sorted sample, exactly `scipy.stats.trim_mean(xs, 0.25)`,
+/// which is rliable's `aggregate_iqm` (over every run of every game when `xs` pools
+/// them). Fewer than 4 values cut nothing (the mean). `None` when empty or non-finite.
+pub fn iqm(xs: &[f64]) -> Option<f64> {
+    if xs.is_empty() || xs.iter().any(|x| !x.is_finite()) {
+        return None;
+    }
+    let mut v = xs.to_vec();
+    v.sort_by(f64::total_cmp);
+    Some(iqm_sorted(&v))
+}
+
+fn iqm_sorted(v: &[f64]) -> f64 {
+    let cut = v.len() / 4;
+    let mid = &v[cut..v.len() - cut];
+    mid.iter().sum::<f64>() / mid.len() as f64
+}
+
+/// The probability of improvement `P(X > Y)` of one task: the share of the pairs
+/// `(x_i, y_j)` with `x_i > y_j`, ties counting one half, i.e. the Mann-Whitney `U` of
+/// `x` over `n m`, as rliable's `probability_of_improvement` for one task. Counted pair
+/// by pair, so the value is exact. `None` when a sample is empty.
+pub fn probability_of_improvement(x: &[f64], y: &[f64]) -> Option<f64> {
+    if x.is_empty() || y.is_empty() {
+        return None;
+    }
+    let mut wins = 0.0;
+    for a in x {
+        for b in y {
+            if a > b {
+                wins += 1.0;
+            } else if a == b {
+                wins += 0.5;
+            }
+        }
+    }
+    Some(wins / (x.len() * y.len()) as f64)
+}
+
+/// Percentile confidence interval of `stat` under the stratified bootstrap (rliable's
+/// `StratifiedBootstrap` and `StratifiedIndependentBootstrap`): every resample draws,
+/// for each stratum in turn, as many values as it holds, with replacement and from it
+/// alone (a stratum is one side's runs on one game: the runs are resampled within each
+/// game and side, the games and sides are kept). `stat` gets the resampled strata in
+/// the order given. The bounds are the `(1 - level) / 2` and `(1 + level) / 2`
+/// quantiles of the `resamples` values (linear interpolation, numpy's
+/// `np.percentile` default that rliable's `arch` calls). The draws come from a
+/// `Xoshiro256PlusPlus` seeded with `seed`, so the interval is reproducible, but not
+/// rliable's numbers bit for bit (numpy draws other indices).
+pub fn stratified_bootstrap_ci(
+    strata: &[&[f64]],
+    mut stat: impl FnMut(&[Vec<f64>]) -> f64,
+    level: f64,
+    resamples: usize,
+    seed: u64,
+) -> Result<(f64, f64), StatsError> {
+    const WHAT: &str = "stratified bootstrap CI";
+    for s in strata {
+        check(WHAT, 1, s)?;
+    }
+    if !(level > 0.0 && level < 1.0) {
+        return Err(StatsError::BadParameter(format!(
+            "bootstrap level must be in (0, 1), got {level}"
+        )));
+    }
+    if resamples == 0 {
+        return Err(StatsError::BadParameter(
+            "bootstrap needs at least 1 resample".to_string(),
+        ));
+    }
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+    let mut draw: Vec<Vec<f64>> = strata.iter().map(|s| vec![0.0; s.len()]).collect();
+    let mut values = Vec::with_capacity(resamples);
+    for _ in 0..resamples {
+        for (d, s) in draw.iter_mut().zip(strata) {
+            for slot in d.iter_mut() {
+                *slot = s[rng.random_range(0..s.len())];
+            }
+        }
+        values.push(stat(&draw));
+    }
+    if let Some(&value) = values.iter().find(|v| !v.is_finite()) {
+        return Err(StatsError::NonFinite { what: WHAT, value });
+    }
+    values.sort_by(f64::total_cmp);
+    let alpha = (1.0 - level) / 2.0;
+    Ok((
+        quantile_sorted(&values, alpha),
+        quantile_sorted(&values, 1.0 - alpha),
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -657,5 +750,51 @@ mod tests {
         assert!(bootstrap_median_ci(&xs, 1.0, 10, 1).is_err());
         assert!(bootstrap_median_ci(&xs, 0.95, 0, 1).is_err());
         assert!(bootstrap_median_ci(&[], 0.95, 10, 1).is_err());
+    }
+
+    #[test]
+    fn iqm_is_scipys_trim_mean_and_improvement_counts_ties_half() {
+        // scipy.stats.trim_mean(x, 0.25): 8 values cut 2 each end; 5 values cut 1; 3 none.
+        let x = [8.0, 1.0, 7.0, 2.0, 6.0, 3.0, 5.0, 100.0];
+        assert_eq!(iqm(&x), Some((3.0 + 5.0 + 6.0 + 7.0) / 4.0));
+        assert_eq!(
+            iqm(&[5.0, 1.0, 9.0, 2.0, 3.0]),
+            Some((2.0 + 3.0 + 5.0) / 3.0)
+        );
+        assert_eq!(iqm(&[1.0, 2.0, 6.0]), Some(3.0));
+        assert_eq!(iqm(&[]), None);
+        // U / (n m): 3 > 1, 3 > 2, 3 = 3 (a half), 1 = 1 (a half), 2 > 1.
+        let p = probability_of_improvement(&[1.0, 2.0, 3.0], &[1.0, 3.0]).unwrap();
+        assert_eq!(p, 3.0 / 6.0);
+        let u = mann_whitney_u(&A, &B).unwrap().u;
+        assert_eq!(
+            probability_of_improvement(&A, &B),
+            Some(u / (A.len() * B.len()) as f64)
+        );
+        assert_eq!(probability_of_improvement(&[], &[1.0]), None);
+    }
+
+    #[test]
+    fn stratified_bootstrap_resamples_each_stratum_alone() {
+        // Strata far apart: a resample's mean of stratum 0 stays within stratum 0.
+        let a = [1.0, 2.0, 3.0, 4.0];
+        let b = [100.0, 101.0];
+        let ci =
+            stratified_bootstrap_ci(&[&a, &b], |s| mean(&s[0]).unwrap(), 0.95, 2000, 3).unwrap();
+        assert!(ci.0 >= 1.0 && ci.1 <= 4.0 && ci.0 < ci.1, "{ci:?}");
+        let again =
+            stratified_bootstrap_ci(&[&a, &b], |s| mean(&s[0]).unwrap(), 0.95, 2000, 3).unwrap();
+        assert_eq!(ci, again);
+        let sizes = stratified_bootstrap_ci(
+            &[&a, &b],
+            |s| (s[0].len() * 10 + s[1].len()) as f64,
+            0.95,
+            10,
+            1,
+        )
+        .unwrap();
+        assert_eq!(sizes, (42.0, 42.0));
+        assert!(stratified_bootstrap_ci(&[&a, &[]], |_| 0.0, 0.95, 10, 1).is_err());
+        assert!(stratified_bootstrap_ci(&[&a], |_| 0.0, 0.95, 0, 1).is_err());
     }
 }
