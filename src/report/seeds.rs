@@ -353,7 +353,9 @@ fn aggregates(
     opts: &SeedOptions,
 ) -> Result<Vec<SeedAggregate>, ReportError> {
     // (arch order, variant order) -> games
-    let mut groups: BTreeMap<(usize, String, (usize, String)), Vec<&SeedRow>> = BTreeMap::new();
+    // (arch order, arch, variant order) -> its rows
+    type Key = (usize, String, (usize, String));
+    let mut groups: BTreeMap<Key, Vec<&SeedRow>> = BTreeMap::new();
     for r in rows {
         let (_, _, arch_order, _) = row_key(&r.game, &r.arch);
         groups
