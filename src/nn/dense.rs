@@ -21,10 +21,7 @@
 //! correctly rounded on every CPU (in software where there is no FMA unit, slowly).
 //! Both give the same bits (tested), and the blocking never changes an output's order.
 
-use super::kernels;
-
-/// Lanes of the lane sums (one AVX2 register of f32).
-pub(super) const L: usize = 8;
+use super::kernels::{self, finish, lane_row, reduce, L};
 
 /// A fully connected layer over borrowed parameters: `weight` is `outputs x inputs`,
 /// row-major (a PyTorch `Linear` weight), `bias` has `outputs` values, and `relu` adds
@@ -64,37 +61,25 @@ impl Dense<'_> {
     pub fn apply_on(&self, path: Path, a: &[f32], m: usize, c: &mut [f32]) {
         let (b, bias, n, k) = (self.weight, self.bias, self.outputs, self.inputs);
         assert!(a.len() >= m * k && b.len() >= n * k && bias.len() >= n && c.len() >= m * n);
-        #[cfg(target_arch = "x86_64")]
-        {
-            let avx2 = std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma");
-            if path == Path::Fastest
-                && m >= 2
-                && avx2
-                && std::arch::is_x86_feature_detected!("avx512f")
-            {
-                // SAFETY: the CPU supports AVX-512F, AVX2 and FMA (checked just above)
-                // and the slices hold the dimensions (asserted above).
-                unsafe { kernels::gemm_nt_pairs(self, a, m, c) };
-                return;
-            }
-            assert!(path != Path::Avx2 || avx2, "this CPU lacks AVX2 and FMA");
-            if path != Path::Portable && avx2 {
-                // SAFETY: the CPU supports AVX2 and FMA (checked just above) and the
-                // slices hold the dimensions (asserted above), which is all
-                // `avx2::gemm_nt` requires.
-                unsafe { kernels::gemm_nt(self, a, m, c) };
-                return;
-            }
+        let cpu = kernels::features();
+        let avx2 = cpu.avx2_fma();
+        if path == Path::Fastest && m >= 2 && avx2 && cpu.avx512f {
+            kernels::gemm_nt_pairs(b, bias, n, k, self.relu, a, m, c);
+            return;
+        }
+        assert!(path != Path::Avx2 || avx2, "this CPU lacks AVX2 and FMA");
+        if path != Path::Portable && avx2 {
+            kernels::gemm_nt(b, bias, n, k, self.relu, a, m, c);
+            return;
         }
         portable(self, a, m, c);
     }
 }
 
 /// A layer's weights transposed to `inputs x outputs`, for [`Dense::apply_sparse`], with
-/// the rows in lane order: input `t < k - k % 8` at row [`lane_row`]`(t)`, so that each
-/// lane's rows (`t % 8 == l`, increasing `t`) are one contiguous stream; the `k % 8`
-/// tail inputs keep their rows `t`.
+/// the rows in lane order: input `t < k - k % 8` at row `lane_row(t)` (lane `t % 8`'s
+/// block, then `t / 8`), so that each lane's rows (`t % 8 == l`, increasing `t`) are one
+/// contiguous stream; the `k % 8` tail inputs keep their rows `t`.
 pub fn transpose(d: &Dense, wt: &mut Vec<f32>) {
     let (n, k) = (d.outputs, d.inputs);
     let k8 = k - k % L;
@@ -112,12 +97,6 @@ pub fn transpose(d: &Dense, wt: &mut Vec<f32>) {
             }
         }
     }
-}
-
-/// The row of input `t < k8` in [`transpose`]'s layout: lane `t % 8`'s block, then `t / 8`.
-#[inline]
-fn lane_row(t: usize, k8: usize) -> usize {
-    (t % L) * (k8 / L) + t / L
 }
 
 impl Dense<'_> {
@@ -140,24 +119,7 @@ impl Dense<'_> {
             let mut acc = acc.borrow_mut();
             acc.clear();
             acc.resize(L * n, 0.0);
-            #[cfg(target_arch = "x86_64")]
-            if std::arch::is_x86_feature_detected!("avx512f")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
-                // SAFETY: the CPU supports AVX-512F and FMA (checked just above); the
-                // body is safe code.
-                unsafe { sparse_sums_avx512(wt, x, n, k, &mut acc) };
-            } else if std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
-                // SAFETY: the CPU supports AVX2 and FMA (checked just above); the body
-                // is safe code.
-                unsafe { sparse_sums_avx2(wt, x, n, k, &mut acc) };
-            } else {
-                sparse_sums(wt, x, n, k, &mut acc);
-            }
-            #[cfg(not(target_arch = "x86_64"))]
-            sparse_sums(wt, x, n, k, &mut acc);
+            kernels::sparse_sums(wt, x, n, k, &mut acc);
             let k8 = k - k % L;
             for (j, out) in y[..n].iter_mut().enumerate() {
                 let mut r = reduce(std::array::from_fn(|l| acc[l * n + j]));
@@ -173,128 +135,6 @@ impl Dense<'_> {
 thread_local! {
     /// The lane sums of [`Dense::apply_sparse`], `[lane][output]` (grown once).
     static SPARSE_ACC: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
-}
-
-/// Lane sums `acc[l * n + j]` over the non-zero inputs `t < k - k % 8`, `l = t % 8`.
-///
-/// Lane by lane (the lanes are independent sums), and within a lane its non-zero
-/// inputs in increasing `t`, [`ROWS`] at a time: each output's lane sum is loaded once,
-/// takes the group's products in order, and is stored once, so the pass reads the
-/// weights and little else.
-///
-/// In play the weights are mostly not in the caches (a Large net's 15.9 MB, read once a
-/// step between the emulator's frames and the convolutions, and the other cores' work
-/// in the shared L3): the rows [`AHEAD`] non-zero rows ahead are prefetched, so the reads
-/// of several rows are in flight at once (the hardware prefetchers stop at each skipped
-/// row and at page boundaries). A prefetch changes no value.
-#[inline(always)]
-fn sparse_sums_body(wt: &[f32], x: &[f32], n: usize, k: usize, acc: &mut [f32]) {
-    let k8 = k - k % L;
-    for (l, lane) in acc[..L * n].chunks_exact_mut(n).enumerate() {
-        let mut group = [(0f32, &wt[..0]); ROWS];
-        let mut len = 0;
-        // The prefetch cursor: the next input of this lane whose row is not yet asked for.
-        let mut ahead = l;
-        let prefetch_next = |ahead: &mut usize| {
-            while *ahead < k8 {
-                let t = *ahead;
-                *ahead += L;
-                if x[t] != 0.0 {
-                    prefetch(&wt[lane_row(t, k8) * n..][..n]);
-                    return;
-                }
-            }
-        };
-        for _ in 0..AHEAD {
-            prefetch_next(&mut ahead);
-        }
-        for t in (l..k8).step_by(L) {
-            let v = x[t];
-            if v != 0.0 {
-                prefetch_next(&mut ahead);
-                let r = lane_row(t, k8);
-                group[len] = (v, &wt[r * n..(r + 1) * n]);
-                len += 1;
-                if len == ROWS {
-                    add_rows(lane, &group);
-                    len = 0;
-                }
-            }
-        }
-        for &(v, w) in &group[..len] {
-            for (a, &w) in lane.iter_mut().zip(w) {
-                *a = v.mul_add(w, *a);
-            }
-        }
-    }
-}
-
-/// Weight rows per group of [`sparse_sums_body`].
-const ROWS: usize = 4;
-
-/// Non-zero rows [`sparse_sums_body`] prefetches ahead of the one it adds.
-const AHEAD: usize = 6;
-
-/// Asks the CPU to bring `row` into the caches (every 64-byte line of it); a hint that
-/// never faults and changes no value.
-#[inline(always)]
-fn prefetch(row: &[f32]) {
-    #[cfg(target_arch = "x86_64")]
-    for line in row.chunks(16) {
-        // SAFETY: `_mm_prefetch` (SSE, part of x86-64) only hints the cache: it reads no
-        // value and cannot fault, and the address lies inside `row` anyway.
-        unsafe {
-            std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
-                line.as_ptr() as *const i8
-            )
-        };
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = row;
-}
-
-/// `lane[j] += v * w[j]` for each `(v, w)` of `group`, in order, per output.
-#[inline(always)]
-fn add_rows(lane: &mut [f32], group: &[(f32, &[f32]); ROWS]) {
-    let n = lane.len();
-    let v: [f32; ROWS] = std::array::from_fn(|r| group[r].0);
-    let w: [&[f32]; ROWS] = std::array::from_fn(|r| &group[r].1[..n]);
-    for j in 0..n {
-        let mut a = lane[j];
-        for r in 0..ROWS {
-            a = v[r].mul_add(w[r][j], a);
-        }
-        lane[j] = a;
-    }
-}
-
-/// [`sparse_sums_body`] with `mul_add` in software where there is no FMA unit.
-fn sparse_sums(wt: &[f32], x: &[f32], n: usize, k: usize, acc: &mut [f32]) {
-    sparse_sums_body(wt, x, n, k, acc);
-}
-
-/// [`sparse_sums_body`] compiled for AVX-512F and FMA (the same operations: `mul_add`
-/// is a correctly rounded fused multiply-add either way).
-///
-/// # Safety
-/// The CPU must support AVX-512F and FMA.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,fma")]
-unsafe fn sparse_sums_avx512(wt: &[f32], x: &[f32], n: usize, k: usize, acc: &mut [f32]) {
-    sparse_sums_body(wt, x, n, k, acc);
-}
-
-/// [`sparse_sums_body`] compiled for AVX2 and FMA, for the CPUs without AVX-512 (AMD
-/// before Zen 4, most laptops). Without it the body's `mul_add` is a call to a software
-/// `fmaf` per product: the Large net's batch-1 pass with half the features zero took
-/// 7.3 ms against 0.31 ms for the dense pass on an AMD Zen 3.
-///
-/// # Safety
-/// The CPU must support AVX2 and FMA.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn sparse_sums_avx2(wt: &[f32], x: &[f32], n: usize, k: usize, acc: &mut [f32]) {
-    sparse_sums_body(wt, x, n, k, acc);
 }
 
 /// The portable path: `m` inputs `a`, outputs `c`.
@@ -317,23 +157,6 @@ fn portable(d: &Dense, a: &[f32], m: usize, c: &mut [f32]) {
             }
             c[i * n + j] = finish(r, bias[j], relu);
         }
-    }
-}
-
-/// Step 2 of the order in the module doc.
-#[inline(always)]
-pub(super) fn reduce(s: [f32; L]) -> f32 {
-    let q = [s[0] + s[4], s[1] + s[5], s[2] + s[6], s[3] + s[7]];
-    (q[0] + q[2]) + (q[1] + q[3])
-}
-
-#[inline(always)]
-pub(super) fn finish(r: f32, bias: f32, relu: bool) -> f32 {
-    let v = r + bias;
-    if relu {
-        v.max(0.0)
-    } else {
-        v
     }
 }
 

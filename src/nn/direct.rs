@@ -17,8 +17,8 @@
 //! (`[y][x][channel]`, the SAME padding inside) and writes its output channels-last and
 //! unpadded; [`DirectNet`] moves maps between the layers and to the fully connected
 //! layer's channel-major order.
+use super::kernels::{self, ConvKernel};
 use super::layout::ConvGeom;
-use super::recurrence::ConvKernel;
 
 /// One convolution: geometry, packed weights and the input offsets of its output pixels.
 pub struct DirectConv {
@@ -153,16 +153,21 @@ impl DirectConv {
         assert!(kernel.available(self.cout));
         match kernel {
             ConvKernel::Portable => self.run_portable(xp, out),
-            #[cfg(target_arch = "x86_64")]
-            // SAFETY: `available` checked AVX-512F and `cout % 16 == 0`; the slices hold
-            // the padded input and the output (asserted above), and every window offset
-            // in `at` lies inside the padded input by construction.
-            ConvKernel::Avx512 => unsafe { super::kernels::direct_avx512(self, xp, out) },
-            #[cfg(target_arch = "x86_64")]
-            // SAFETY: `available` checked AVX2, FMA and `cout % 8 == 0`; sizes as above.
-            ConvKernel::Avx2 => unsafe { super::kernels::direct_avx2(self, xp, out) },
-            #[cfg(not(target_arch = "x86_64"))]
-            _ => unreachable!("checked by available"),
+            simd => kernels::direct(simd, &self.operands(), xp, out),
+        }
+    }
+
+    /// The operands of the SIMD kernels.
+    #[inline]
+    fn operands(&self) -> kernels::Direct<'_> {
+        kernels::Direct {
+            k: self.k,
+            cin: self.cin,
+            cout: self.cout,
+            pw: self.pw,
+            at: &self.at,
+            packed: &self.packed,
+            bias: &self.bias,
         }
     }
 

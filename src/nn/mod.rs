@@ -14,16 +14,25 @@
 //! [`Layout`]; the weight tensors are views (`from_blob`) of that vector, so loading an
 //! individual is writing the vector, with no tensor created. The input tensor is a view
 //! of the network's own input buffer, which environments write into directly.
+//!
+//! Safe code only, except for `kernels` (the SIMD kernels and the tensor views, each
+//! `unsafe` block with its safety argument behind a safe function): every other module
+//! of `nn` is compiled with `unsafe_code` denied.
+#![deny(unsafe_code)]
 use crate::nn::dense::Dense;
 use crate::nn::direct::DirectNet;
+use crate::nn::kernels::tensor::{on_maps, view};
 use crate::nn::layout::{geometry, ConvGeom};
-use crate::nn::recurrence::{recurrence, recurrence_scratch_len, FullRecurrence, FullRule};
+use crate::nn::recurrence::{
+    recurrence, recurrence_scratch_len, FullRecurrence, FullRule, MapOrder,
+};
 use rand::{RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
-use tch::{Device, Kind, Tensor};
+use tch::Tensor;
 
 pub mod dense;
 pub mod direct;
+#[allow(unsafe_code)]
 mod kernels;
 
 /// Multiply-adds per second of one core at its peak FMA rate, measured over `iters`
@@ -31,28 +40,11 @@ mod kernels;
 /// (AVX-512F: 12 chains of 16 lanes; else AVX2 + FMA: 8 chains of 8 lanes); `None`
 /// without AVX2 and FMA.
 pub fn peak_fma_rate(iters: usize) -> Option<f64> {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            let t = std::time::Instant::now();
-            // SAFETY: AVX-512F is present (checked just above).
-            let s = unsafe { kernels::fma_chains512(iters, 0.999_999, 1e-7) };
-            let secs = t.elapsed().as_secs_f64();
-            std::hint::black_box(s);
-            return Some((iters * 12 * 16) as f64 / secs.max(1e-12));
-        }
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            let t = std::time::Instant::now();
-            // SAFETY: AVX2 and FMA are present (checked just above).
-            let s = unsafe { kernels::fma_chains(iters, 0.999_999, 1e-7) };
-            let secs = t.elapsed().as_secs_f64();
-            std::hint::black_box(s);
-            return Some((iters * 64) as f64 / secs.max(1e-12));
-        }
-    }
-    let _ = iters;
-    None
+    let t = std::time::Instant::now();
+    let (s, per_round) = kernels::fma_chains(iters, 0.999_999, 1e-7)?;
+    let secs = t.elapsed().as_secs_f64();
+    std::hint::black_box(s);
+    Some((iters * per_round) as f64 / secs.max(1e-12))
 }
 pub mod layout;
 pub mod recurrence;
@@ -132,58 +124,6 @@ const SPARSE_FC_MIN: usize = 1 << 20;
 /// Scratch of the fused recurrence (padded o and two padded ping-pong maps).
 struct RecBuffers {
     scratch: Vec<f32>,
-}
-
-fn view(buf: &[f32], offset: usize, shape: &[usize]) -> Result<Tensor, NetError> {
-    let len: usize = shape.iter().product();
-    if offset + len > buf.len() {
-        return Err(NetError::Invalid("tensor view out of bounds".into()));
-    }
-    let dims: Vec<i64> = shape.iter().map(|&d| d as i64).collect();
-    // SAFETY: the range [offset, offset + len) lies inside `buf` (checked above); every
-    // view is stored in the same `Network` that owns the buffer, whose heap memory never
-    // moves or reallocates (buffers are created at full size and never resized), and the
-    // tensors are dropped before the buffers (field order).
-    let t = unsafe {
-        Tensor::f_from_blob(
-            buf.as_ptr().add(offset) as *const u8,
-            &dims,
-            &[],
-            Kind::Float,
-            Device::Cpu,
-        )?
-    };
-    Ok(t)
-}
-
-/// Runs `f` from the maps of `o` into a new tensor of `shape` (both contiguous f32 of
-/// the same size, checked): how the Rust recurrent kernels read and write libtorch's
-/// feature maps without copies.
-fn on_maps(
-    o: &Tensor,
-    shape: [usize; 4],
-    f: impl FnOnce(&[f32], &mut [f32]),
-) -> Result<Tensor, NetError> {
-    let len: usize = shape.iter().product();
-    let o = o.f_contiguous()?;
-    let dims = shape.map(|d| d as i64);
-    let out = Tensor::f_empty(dims, (Kind::Float, Device::Cpu))?;
-    if o.numel() != len || out.numel() != len || o.kind() != Kind::Float {
-        return Err(NetError::Invalid(
-            "recurrent layer: unexpected feature-map shape".into(),
-        ));
-    }
-    // SAFETY: `o` and `out` are contiguous f32 CPU tensors of exactly `len` elements
-    // (checked above), alive until the end of this function; `out` was just allocated,
-    // so nothing else reads or writes it while the slices live.
-    let (o_s, out_s) = unsafe {
-        (
-            std::slice::from_raw_parts(o.data_ptr() as *const f32, len),
-            std::slice::from_raw_parts_mut(out.data_ptr() as *mut f32, len),
-        )
-    };
-    f(o_s, out_s);
-    Ok(out)
 }
 
 impl Network {
@@ -703,7 +643,8 @@ impl Network {
         };
         d.set_input(0, &self.input[i * n..(i + 1) * n]);
         d.run(0);
-        full.run_hwc(
+        full.run_maps(
+            MapOrder::ChannelsLast,
             rule,
             d.output(0),
             weight,

@@ -1,6 +1,7 @@
 //! The recurrent layers in Rust: the thesis text's depthwise layer as one fused kernel
 //! over the feature maps' memory, and the author's full 3 x 3 variants ([`FullRecurrence`]).
 use super::kernels;
+pub use super::kernels::ConvKernel;
 use super::layout::RecurrentConv;
 use super::winograd::{self, Winograd};
 
@@ -20,6 +21,7 @@ pub fn recurrence_scratch_len(h: usize, w: usize) -> usize {
 /// exact fixed point (`p(t+1) == p(t)` bit for bit) stops early: further iterations
 /// could only reproduce it.
 #[allow(clippy::too_many_arguments)]
+#[inline]
 pub fn recurrence(
     o: &[f32],
     kernel: &[f32],
@@ -31,143 +33,7 @@ pub fn recurrence(
     scratch: &mut [f32],
     out: &mut [f32],
 ) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2 (checked at run time just above); the function
-            // is safe Rust compiled with AVX2 enabled and no other requirement.
-            unsafe {
-                kernels::recurrence_avx2(o, kernel, planes, channels, h, w, iters, scratch, out)
-            };
-            return;
-        }
-    }
-    recurrence_body(o, kernel, planes, channels, h, w, iters, scratch, out);
-}
-
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-pub(super) fn recurrence_body(
-    o: &[f32],
-    kernel: &[f32],
-    planes: usize,
-    channels: usize,
-    h: usize,
-    w: usize,
-    iters: usize,
-    scratch: &mut [f32],
-    out: &mut [f32],
-) {
-    let pw = w + 2;
-    let psize = (h + 2) * pw;
-    let plane = h * w;
-    // Interior span: from (row 1, col 1) to (row h, col w) in padded coordinates.
-    let j0 = pw + 1;
-    let n = (h - 1) * pw + w;
-    let (opad, rest) = scratch[..3 * psize].split_at_mut(psize);
-    let (pa, pb) = rest.split_at_mut(psize);
-    for i in 0..planes {
-        let k: [f32; 9] = std::array::from_fn(|t| kernel[(i % channels) * 9 + t]);
-        let src = &o[i * plane..(i + 1) * plane];
-        opad.fill(0.0);
-        for y in 0..h {
-            opad[(y + 1) * pw + 1..(y + 1) * pw + 1 + w].copy_from_slice(&src[y * w..(y + 1) * w]);
-        }
-        pa.copy_from_slice(opad);
-        pb.fill(0.0);
-        let mut cur_is_a = true;
-        for _ in 0..iters {
-            let (cur, nxt): (&[f32], &mut [f32]) = if cur_is_a {
-                (&*pa, &mut *pb)
-            } else {
-                (&*pb, &mut *pa)
-            };
-            let top = &cur[j0 - pw - 1..j0 - pw - 1 + n + 2];
-            let mid = &cur[j0 - 1..j0 - 1 + n + 2];
-            let bot = &cur[j0 + pw - 1..j0 + pw - 1 + n + 2];
-            let base = &opad[j0..j0 + n];
-            let dst = &mut nxt[j0..j0 + n];
-            for x in 0..n {
-                let acc = base[x]
-                    + k[0] * top[x]
-                    + k[1] * top[x + 1]
-                    + k[2] * top[x + 2]
-                    + k[3] * mid[x]
-                    + k[4] * mid[x + 1]
-                    + k[5] * mid[x + 2]
-                    + k[6] * bot[x]
-                    + k[7] * bot[x + 1]
-                    + k[8] * bot[x + 2];
-                dst[x] = acc.max(0.0);
-            }
-            for y in 0..h - 1 {
-                dst[y * pw + w] = 0.0;
-                dst[y * pw + w + 1] = 0.0;
-            }
-            cur_is_a = !cur_is_a;
-            let (now, before) = if cur_is_a { (&*pa, &*pb) } else { (&*pb, &*pa) };
-            if now[j0..j0 + n] == before[j0..j0 + n] {
-                break;
-            }
-        }
-        let fin: &[f32] = if cur_is_a { pa } else { pb };
-        let dst = &mut out[i * plane..(i + 1) * plane];
-        for y in 0..h {
-            dst[y * w..(y + 1) * w].copy_from_slice(&fin[(y + 1) * pw + 1..(y + 1) * pw + 1 + w]);
-        }
-    }
-}
-
-/// Which code computes the full 3 x 3 convolution of the author's variants. Every path
-/// gives the same bits (each output is one chain of fused multiply-adds in the same
-/// order; tested), so the choice is speed only.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ConvKernel {
-    /// Plain Rust (`f32::mul_add`).
-    Portable,
-    /// AVX2 + FMA, 8 lanes.
-    Avx2,
-    /// AVX-512F, 16 lanes.
-    Avx512,
-}
-
-impl ConvKernel {
-    /// The fastest path this CPU runs for `c` channels.
-    pub fn best(c: usize) -> Self {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if c.is_multiple_of(16) && std::arch::is_x86_feature_detected!("avx512f") {
-                return ConvKernel::Avx512;
-            }
-            if c.is_multiple_of(8)
-                && std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
-                return ConvKernel::Avx2;
-            }
-        }
-        let _ = c;
-        ConvKernel::Portable
-    }
-
-    /// Whether this CPU can run the path for `c` channels.
-    pub fn available(self, c: usize) -> bool {
-        match self {
-            ConvKernel::Portable => true,
-            #[cfg(target_arch = "x86_64")]
-            ConvKernel::Avx2 => {
-                c.is_multiple_of(8)
-                    && std::arch::is_x86_feature_detected!("avx2")
-                    && std::arch::is_x86_feature_detected!("fma")
-            }
-            #[cfg(target_arch = "x86_64")]
-            ConvKernel::Avx512 => {
-                c.is_multiple_of(16) && std::arch::is_x86_feature_detected!("avx512f")
-            }
-            #[cfg(not(target_arch = "x86_64"))]
-            _ => false,
-        }
-    }
+    kernels::recurrence(o, kernel, planes, channels, h, w, iters, scratch, out);
 }
 
 /// A full 3 x 3 convolution `c -> c`, stride 1, zero padding 1, no bias, channels last:
@@ -191,15 +57,7 @@ pub fn conv3x3(
     assert!(out.len() >= h * w * c && kernel.available(c));
     match kernel {
         ConvKernel::Portable => conv3x3_portable(xp, wp, c, h, w, out),
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: `available` checked AVX2, FMA and `c.is_multiple_of(8)`; the slices' lengths
-        // were checked above.
-        ConvKernel::Avx2 => unsafe { kernels::conv3x3_avx2(xp, wp, c, h, w, out) },
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: `available` checked AVX-512F and `c.is_multiple_of(16)`; lengths as above.
-        ConvKernel::Avx512 => unsafe { kernels::conv3x3_avx512(xp, wp, c, h, w, out) },
-        #[cfg(not(target_arch = "x86_64"))]
-        _ => unreachable!("checked by available"),
+        simd => kernels::conv3x3(simd, xp, wp, c, h, w, out),
     }
 }
 
@@ -223,6 +81,15 @@ fn conv3x3_portable(xp: &[f32], wp: &[f32], c: usize, h: usize, w: usize, out: &
             }
         }
     }
+}
+
+/// The order of the maps [`FullRecurrence::run_maps`] reads and writes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MapOrder {
+    /// `[c][h][w]` (libtorch's feature maps).
+    ChannelMajor,
+    /// `[h][w][c]` (the `direct` convolutions' layout).
+    ChannelsLast,
 }
 
 /// How the author's variants combine the convolution with the previous state.
@@ -355,12 +222,8 @@ impl FullRecurrence {
         self.kernel
     }
 
-    /// Runs the layer on `o` (`[c][h][w]`, one input) into `out` (same shape), with the
-    /// final ReLU: `iters` convolutions of `weight` (`[out][in][3][3]`) combined by
-    /// `rule` (`mult`: the multiplier `m` of the iotas rules). With `counts`
-    /// (`evolvable`), iteration `i` updates only the features `f` with `counts[f] > i`
-    /// (the others' weights are zero in the author's code, so they keep their value),
-    /// and the loop stops once no feature is active.
+    /// Runs the layer on `o` (`[c][h][w]`, one input) into `out` (same shape):
+    /// [`FullRecurrence::run_maps`] in channel-major order.
     #[allow(clippy::too_many_arguments)]
     pub fn run(
         &mut self,
@@ -372,15 +235,30 @@ impl FullRecurrence {
         iters: usize,
         out: &mut [f32],
     ) {
-        self.run_in(false, rule, o, weight, mult, counts, iters, out);
+        self.run_maps(
+            MapOrder::ChannelMajor,
+            rule,
+            o,
+            weight,
+            mult,
+            counts,
+            iters,
+            out,
+        );
     }
 
-    /// [`FullRecurrence::run`] with `o` and `out` channels last (`[h][w][c]`, the direct
-    /// convolutions' layout): the same operations, so the same bits, without moving the
-    /// maps to channel-major order and back.
+    /// Runs the layer on `o` (one input's `c` maps of `h x w`, in the order `maps`) into
+    /// `out` (same shape and order), with the final ReLU: `iters` convolutions of `weight`
+    /// (`[out][in][3][3]`) combined by `rule` (`mult`: the multiplier `m` of the iotas
+    /// rules). With `counts` (`evolvable`), iteration `i` updates only the features `f`
+    /// with `counts[f] > i` (the others' weights are zero in the author's code, so they
+    /// keep their value), and the loop stops once no feature is active. Both orders
+    /// compute the same operations, so the same bits: channels last (the direct
+    /// convolutions' layout) saves moving the maps to channel-major order and back.
     #[allow(clippy::too_many_arguments)]
-    pub fn run_hwc(
+    pub fn run_maps(
         &mut self,
+        maps: MapOrder,
         rule: FullRule,
         o: &[f32],
         weight: &[f32],
@@ -389,21 +267,7 @@ impl FullRecurrence {
         iters: usize,
         out: &mut [f32],
     ) {
-        self.run_in(true, rule, o, weight, mult, counts, iters, out);
-    }
-
-    #[allow(clippy::too_many_arguments)]
-    fn run_in(
-        &mut self,
-        hwc: bool,
-        rule: FullRule,
-        o: &[f32],
-        weight: &[f32],
-        mult: &[f32],
-        counts: Option<&[usize]>,
-        iters: usize,
-        out: &mut [f32],
-    ) {
+        let hwc = maps == MapOrder::ChannelsLast;
         let (c, h, w) = (self.c, self.h, self.w);
         let pw = self.pw;
         let plane = h * w;

@@ -19,8 +19,8 @@
 //! the same bits on every CPU (AVX-512F, AVX2 + FMA, portable), at every batch size and
 //! lockstep width. It is not the direct kernel's bits: the same function with other
 //! rounding, which is why it is a config value of its own.
-use super::kernels;
-use super::recurrence::ConvKernel;
+pub use super::kernels::Group;
+use super::kernels::{self, ConvKernel, Transform};
 
 /// Outputs per tile side (F(3x3, 3x3)).
 pub const M: usize = 3;
@@ -163,10 +163,10 @@ impl Winograd {
                 n,
                 stride: self.group,
             };
-            kernels::winograd_input(kernel, &g, xp, &mut self.tmp, &mut self.v);
+            transform(kernel, Transform::Input, &g, xp, &mut self.tmp, &mut self.v);
             for p in 0..P {
                 let at = p * self.group * c;
-                kernels::winograd_gemm(
+                gemm(
                     kernel,
                     &self.v[at..at + n * c],
                     &self.u[p * c * c..(p + 1) * c * c],
@@ -175,7 +175,7 @@ impl Winograd {
                     &mut self.m[at..at + n * c],
                 );
             }
-            kernels::winograd_output(kernel, &g, &self.m, &mut self.tmp, out);
+            transform(kernel, Transform::Output, &g, &self.m, &mut self.tmp, out);
             t0 += n;
         }
     }
@@ -186,18 +186,31 @@ impl Winograd {
 /// whole map at once would not fit).
 const GROUP: usize = 24;
 
-/// One group of tiles: `n` tiles from `t0` (row-major over `tw` tiles a row).
-pub struct Group {
-    pub c: usize,
-    pub h: usize,
-    pub w: usize,
-    pub tw: usize,
-    /// The padded input's columns.
-    pub pw: usize,
-    pub t0: usize,
-    pub n: usize,
-    /// Tiles per point in `V` and `M` (the group size).
-    pub stride: usize,
+/// The transform `t` of `g`'s tiles (`Input`: [`input_body`], `Output`:
+/// [`output_body`]) on the path `kernel`.
+#[inline]
+fn transform(
+    kernel: ConvKernel,
+    t: Transform,
+    g: &Group,
+    src: &[f32],
+    tmp: &mut [f32],
+    dst: &mut [f32],
+) {
+    match (kernel, t) {
+        (ConvKernel::Portable, Transform::Input) => input_body(g, src, tmp, dst),
+        (ConvKernel::Portable, Transform::Output) => output_body(g, src, tmp, dst),
+        (simd, t) => kernels::winograd_transform(simd, t, g, src, dst),
+    }
+}
+
+/// The products of one point ([`gemm_portable`]) on the path `kernel`.
+#[inline]
+fn gemm(kernel: ConvKernel, v: &[f32], u: &[f32], rows: usize, c: usize, m: &mut [f32]) {
+    match kernel {
+        ConvKernel::Portable => gemm_portable(v, u, rows, c, m),
+        simd => kernels::winograd_gemm(simd, v, u, rows, c, m),
+    }
 }
 
 /// `K` disjoint slices of `len` floats of `s`, the first at `first`, then every `step`
