@@ -206,14 +206,7 @@ fn kernels_give_the_same_bits_and_match_libtorch_conv2d() {
     }
     // The whole layer: every path the same bits.
     let (c, side) = (32, 21);
-    let o: Vec<f32> = (0..c * side * side)
-        .map(|i| ((i * 31) % 101) as f32 / 101.0)
-        .collect();
-    let w: Vec<f32> = (0..c * c * 9)
-        .map(|i| (((i * 17) % 89) as f32 / 89.0 - 0.5) * 0.02)
-        .collect();
-    let m: Vec<f32> = (0..c).map(|i| i as f32 / 16.0 - 1.0).collect();
-    let counts: Vec<usize> = (0..c).map(|i| i % 22).collect();
+    let (o, w, m, counts) = naive::layer_inputs(c, side);
     for (rule, cnt) in [
         (FullRule::Residual, None),
         (FullRule::Iotas, None),

@@ -65,3 +65,18 @@ pub fn naive(
     }
     r.into_iter().map(relu).collect()
 }
+
+/// Fixed inputs of a whole-layer test with `c` maps of `side x side`: conv1's output `o`,
+/// the weights `W` (`[c][c][3][3]`, small), the iotas `m` and per-feature iteration counts
+/// (0 to 21, for `evolvable`).
+pub fn layer_inputs(c: usize, side: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>, Vec<usize>) {
+    let o: Vec<f32> = (0..c * side * side)
+        .map(|i| ((i * 31) % 101) as f32 / 101.0)
+        .collect();
+    let w: Vec<f32> = (0..c * c * 9)
+        .map(|i| (((i * 17) % 89) as f32 / 89.0 - 0.5) * 0.02)
+        .collect();
+    let m: Vec<f32> = (0..c).map(|i| i as f32 / 16.0 - 1.0).collect();
+    let counts: Vec<usize> = (0..c).map(|i| i % 22).collect();
+    (o, w, m, counts)
+}
