@@ -4,8 +4,9 @@
 //! info), refreshed every [`RUNS_REFRESH`]. Each thread takes its next job from the
 //! runs in turn: a Lua script reads at most one entry from the runs' jobs streams,
 //! starting after the run the thread served last, so every run with jobs gets its share
-//! of every thread (no run starves, whatever the others queue). When no run has a job
-//! the thread blocks on all the streams at once. Parameters come from one
+//! of every thread (no run starves, whatever the others queue). The same script posts
+//! the thread's last answer and returns the run's batch marker with the entry: one
+//! round trip a job. When no run has a job the thread blocks on all the streams at once. Parameters come from one
 //! [`BudgetCache`] per process (a map per run under one `--cache-mb` budget).
 use super::{
     field, get_json, BatchInfo, ClusterError, ClusterOptions, JobMsg, Link, ResultMeta, RunInfo,
@@ -503,41 +504,87 @@ return n
     }
 }
 
-/// Reads at most one new entry for `consumer` from the streams `KEYS`, trying them in
-/// order from the first: the fair pick across runs (the caller rotates the order).
-const PICK_SCRIPT: &str = r#"
-for i = 1, #KEYS do
+/// One round trip a job: posts the thread's last answer, if any (its result entry and
+/// the acknowledgement of its job, atomically, as the script runs whole), then reads at
+/// most one new entry for `consumer` from the runs' jobs streams, trying them in order
+/// from the first (the fair pick across runs: the caller rotates the order), and returns
+/// it with its run's batch marker (so the worker can tell a stale job without asking).
+///
+/// KEYS: the answer's results and jobs streams (when `ARGV[3]` is `1`), then each run's
+/// jobs stream and batch key. ARGV: group, consumer, `1` or `0`, then the answer's job
+/// id, meta and episodes.
+const STEP_SCRIPT: &str = r#"
+local first = 1
+if ARGV[3] == '1' then
+  redis.call('XADD', KEYS[1], '*', 'meta', ARGV[5], 'episodes', ARGV[6])
+  redis.call('XACK', KEYS[2], ARGV[1], ARGV[4])
+  first = 3
+end
+for i = first, #KEYS - 1, 2 do
   local ok, r = pcall(redis.call, 'XREADGROUP', 'GROUP', ARGV[1], ARGV[2], 'COUNT', 1, 'STREAMS', KEYS[i], '>')
   if ok and r and r[1] then
     local e = r[1][2][1]
     if e then
-      return {KEYS[i], e[1], e[2]}
+      return {KEYS[i], e[1], e[2], redis.call('GET', KEYS[i + 1])}
     end
   end
 end
 return false
 "#;
 
-/// An entry taken from a run's jobs stream: the stream, the entry's id, its `job` field.
-type Taken = (String, String, Option<Vec<u8>>);
+/// A played job's answer, posted by the thread's next [`STEP_SCRIPT`] call.
+struct Answer {
+    /// The run's results stream.
+    results: String,
+    /// The jobs stream and entry id to acknowledge.
+    stream: String,
+    id: String,
+    meta: Vec<u8>,
+    episodes: Vec<u8>,
+}
 
-/// The next entries for `consumer`: one from the first of `streams` that has one (in
-/// the given order), else whatever arrives on any of them within a second.
-fn next_entries(
+/// An entry taken from a run's jobs stream.
+struct Taken {
+    stream: String,
+    id: String,
+    /// Its `job` field (`None`: trimmed away while pending, or garbage).
+    job: Option<Vec<u8>>,
+    /// The run's batch marker when the entry was read, if the read fetched it.
+    batch: Option<Option<Vec<u8>>>,
+}
+
+/// Posts `answer` and picks one entry from the first of `streams` (jobs stream, batch
+/// key) that has one, in the given order. The answer is posted (and taken from
+/// `answer`) whatever the pick finds.
+fn step(
     link: &mut Link,
     script: &redis::Script,
     consumer: &str,
-    streams: &[String],
-) -> Result<Vec<Taken>, ClusterError> {
-    let picked: Option<(String, String, Vec<redis::Value>)> = link.call(|con| {
+    answer: &mut Option<Answer>,
+    streams: &[(String, String)],
+) -> Result<Option<Taken>, ClusterError> {
+    type Reply = Option<(String, String, Vec<redis::Value>, Option<Vec<u8>>)>;
+    let picked: Reply = link.call(|con| {
         let mut inv = script.prepare_invoke();
-        for s in streams {
-            inv.key(s);
+        if let Some(a) = answer.as_ref() {
+            inv.key(&a.results).key(&a.stream);
+        }
+        for (jobs, batch) in streams {
+            inv.key(jobs).key(batch);
         }
         inv.arg(GROUP).arg(consumer);
+        match answer.as_ref() {
+            Some(a) => inv
+                .arg("1")
+                .arg(&a.id)
+                .arg(a.meta.as_slice())
+                .arg(a.episodes.as_slice()),
+            None => inv.arg("0"),
+        };
         inv.invoke(con)
     })?;
-    if let Some((stream, id, fields)) = picked {
+    *answer = None;
+    Ok(picked.map(|(stream, id, fields, batch)| {
         let mut job = None;
         for pair in fields.chunks(2) {
             if let [k, v] = pair {
@@ -546,8 +593,21 @@ fn next_entries(
                 }
             }
         }
-        return Ok(vec![(stream, id, job)]);
-    }
+        Taken {
+            stream,
+            id,
+            job,
+            batch: Some(batch),
+        }
+    }))
+}
+
+/// Whatever arrives on any of `streams` within a second (when no run had a job).
+fn wait_entries(
+    link: &mut Link,
+    consumer: &str,
+    streams: &[String],
+) -> Result<Vec<Taken>, ClusterError> {
     let opts = StreamReadOptions::default()
         .group(GROUP, consumer)
         .block(1000)
@@ -569,9 +629,12 @@ fn next_entries(
         .flat_map(|r| r.keys)
         .flat_map(|k| {
             let key = k.key;
-            k.ids
-                .into_iter()
-                .map(move |e| (key.clone(), e.id.clone(), field(&e, "job")))
+            k.ids.into_iter().map(move |e| Taken {
+                stream: key.clone(),
+                id: e.id.clone(),
+                job: field(&e, "job"),
+                batch: None,
+            })
         })
         .collect())
 }
@@ -591,50 +654,76 @@ fn job_env(cfg: &Config, phase: Phase) -> EnvConfig {
 
 fn thread_loop(shared: &Shared, thread: usize, consumer: &str) -> Result<(), ClusterError> {
     let mut link = Link::open_quiet(&shared.opts.cluster, &format!("worker {consumer}"))?;
-    let script = redis::Script::new(PICK_SCRIPT);
+    let script = redis::Script::new(STEP_SCRIPT);
     // This thread's players, one per setting some live run plays.
     let mut nets: Vec<(Plays, Worker)> = Vec::new();
     let mut cursor = thread;
+    // The last job's answer, posted with the next pick.
+    let mut answer: Option<Answer> = None;
     while !shared.halted() {
         let runs = shared.runs();
         if runs.is_empty() {
+            if answer.is_some() {
+                step(&mut link, &script, consumer, &mut answer, &[])?;
+            }
             std::thread::sleep(Duration::from_millis(100));
             continue;
         }
         nets.retain(|(p, _)| runs.iter().any(|r| r.plays.contains(p)));
         let r = runs.len();
-        let order: Vec<String> = (0..r)
-            .map(|i| runs[(cursor + i) % r].keys.jobs.clone())
+        let order: Vec<&Arc<LiveRun>> = (0..r).map(|i| &runs[(cursor + i) % r]).collect();
+        let keys: Vec<(String, String)> = order
+            .iter()
+            .map(|r| (r.keys.jobs.clone(), r.keys.batch.clone()))
             .collect();
-        let entries = next_entries(&mut link, &script, consumer, &order)?;
-        for (stream, id, job) in entries {
-            let Some(pos) = runs.iter().position(|r| r.keys.jobs == stream) else {
+        let entries = match step(&mut link, &script, consumer, &mut answer, &keys)? {
+            Some(t) => vec![t],
+            None => {
+                let streams: Vec<String> = keys.into_iter().map(|(j, _)| j).collect();
+                wait_entries(&mut link, consumer, &streams)?
+            }
+        };
+        for taken in entries {
+            let Some(pos) = runs.iter().position(|r| r.keys.jobs == taken.stream) else {
                 continue;
             };
             cursor = pos + 1;
-            play_entry(
-                shared, &mut link, &mut nets, &runs[pos], consumer, &stream, &id, job,
-            )?;
+            if let Some(a) = answer.take() {
+                // Two entries from one blocking read: post the first's answer now.
+                let mut a = Some(a);
+                step(&mut link, &script, consumer, &mut a, &[])?;
+            }
+            answer = play_entry(shared, &mut link, &mut nets, &runs[pos], consumer, taken)?;
         }
+    }
+    if answer.is_some() {
+        step(&mut link, &script, consumer, &mut answer, &[])?;
     }
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
+/// Plays one entry; returns its answer for the thread's next [`step`] (`None`: the
+/// entry was stale or garbage and is acknowledged already, or left pending for another
+/// worker).
 fn play_entry(
     shared: &Shared,
     link: &mut Link,
     nets: &mut Vec<(Plays, Worker)>,
     run: &Arc<LiveRun>,
     consumer: &str,
-    stream: &str,
-    id: &str,
-    job: Option<Vec<u8>>,
-) -> Result<(), ClusterError> {
+    taken: Taken,
+) -> Result<Option<Answer>, ClusterError> {
+    let Taken {
+        stream,
+        id,
+        job,
+        batch,
+    } = taken;
+    let (stream, id) = (stream.as_str(), id.as_str());
     let msg: JobMsg = match job.map(|b| serde_json::from_slice(&b)) {
         Some(Ok(m)) => m,
         // An entry trimmed away while pending (its batch is over), or garbage.
-        _ => return link.call(|con| ack(con, stream, id)),
+        _ => return link.call(|con| ack(con, stream, id)).map(|()| None),
     };
     check_version(
         &msg.version,
@@ -642,7 +731,11 @@ fn play_entry(
         shared.opts.allow_other_build,
     )?;
     let mut run = run.clone();
+    // The batch marker read with the entry is the run's current one, unless the entry
+    // belongs to a session the registry has not shown yet (read it again then).
+    let mut batch = batch;
     if msg.session != run.info.session {
+        batch = None;
         // A new session of the run (resumed) that the registry has not shown yet, or a
         // job of a dead master's session.
         let now: Option<Result<RunInfo, String>> =
@@ -655,7 +748,7 @@ fn play_entry(
                         // The job stays pending: the master requeues it for another
                         // worker after its claim timeout.
                         shared.refuse(&info, &e);
-                        return Ok(());
+                        return Ok(None);
                     }
                     Err(e) => return Err(e),
                 };
@@ -670,7 +763,7 @@ fn play_entry(
             }
             _ => {
                 shared.counters.stale.fetch_add(1, Ordering::Relaxed);
-                return link.call(|con| ack(con, stream, id));
+                return link.call(|con| ack(con, stream, id)).map(|()| None);
             }
         }
     }
@@ -680,14 +773,16 @@ fn play_entry(
             msg.index, msg.generation, msg.config_hash, run.info.run_id, run.info.config_hash
         )));
     }
-    let current: Option<Result<BatchInfo, String>> =
-        link.call(|con| get_json(con, &run.keys.batch))?;
-    let current = current.and_then(Result::ok);
+    let marker = match batch {
+        Some(bytes) => bytes,
+        None => link.call(|con| con.get::<_, Option<Vec<u8>>>(&run.keys.batch))?,
+    };
+    let current = marker.and_then(|b| serde_json::from_slice::<BatchInfo>(&b).ok());
     if !current.is_some_and(|b| {
         b.session == msg.session && b.generation == msg.generation && b.phase == msg.phase
     }) {
         shared.counters.stale.fetch_add(1, Ordering::Relaxed);
-        return link.call(|con| ack(con, stream, id));
+        return link.call(|con| ack(con, stream, id)).map(|()| None);
     }
     // Heartbeats from here on: building a late joiner's pool can take a while.
     let key = (stream.to_string(), id.to_string(), consumer.to_string());
@@ -701,7 +796,7 @@ fn play_entry(
     };
     let Some(params) = pool_params(shared, &run, link, &msg)? else {
         unmark();
-        return link.call(|con| ack(con, stream, id));
+        return link.call(|con| ack(con, stream, id)).map(|()| None);
     };
     let start = unix_seconds();
     let episodes = if shared.opts.simulate {
@@ -727,7 +822,6 @@ fn play_entry(
         nets[i].1.run(&msg.job, &params, msg.sigma)?
     };
     let end = unix_seconds();
-    unmark();
     let meta = serde_json::to_vec(&ResultMeta {
         session: msg.session.clone(),
         generation: msg.generation,
@@ -738,21 +832,6 @@ fn play_entry(
         end,
     })
     .unwrap_or_default();
-    let eps = super::encode_episodes(&episodes);
-    let results = run.keys.results.clone();
-    link.call(|con| {
-        redis::pipe()
-            .atomic()
-            .xadd(
-                &results,
-                "*",
-                &[("meta", meta.as_slice()), ("episodes", eps.as_slice())],
-            )
-            .ignore()
-            .xack(stream, GROUP, &[id])
-            .ignore()
-            .query::<()>(con)
-    })?;
     let c = shared.counters;
     c.jobs.fetch_add(1, Ordering::Relaxed);
     c.frames
@@ -760,7 +839,14 @@ fn play_entry(
     if let Ok(mut m) = c.per_run.lock() {
         *m.entry(run.info.run_id.clone()).or_default() += 1;
     }
-    Ok(())
+    unmark();
+    Ok(Some(Answer {
+        results: run.keys.results.clone(),
+        stream: stream.to_string(),
+        id: id.to_string(),
+        meta,
+        episodes: super::encode_episodes(&episodes),
+    }))
 }
 
 /// The pool's parameters for a job, fetched and built once per pool and run; `None`
