@@ -3,15 +3,16 @@
 //! worker and master kills and a Redis restart.
 #[path = "support/redis.rs"]
 mod redis_support;
+#[path = "support/run.rs"]
+mod run_support;
 
 use deepga::config::{Config, DEFAULT_CONFIG};
 use deepga::ga::run::{train, RunOptions};
-use redis_support::RedisServer;
+use redis_support::{command, RedisServer};
+use run_support::{outcome, tempdir, Procs, BIN};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
-
-const BIN: &str = env!("CARGO_BIN_EXE_deepga");
 
 fn tiny(cap: u64, generations: u64) -> Vec<String> {
     [
@@ -33,13 +34,6 @@ fn tiny(cap: u64, generations: u64) -> Vec<String> {
     .collect()
 }
 
-fn tempdir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("deepga-cluster-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
 /// The reference: the same config run locally.
 fn local_run(overrides: &[String], tag: &str) -> PathBuf {
     let d = tempdir(tag).join("run");
@@ -50,54 +44,6 @@ fn local_run(overrides: &[String], tag: &str) -> PathBuf {
     };
     train(cfg, Path::new("."), Some(&d), &opts).unwrap();
     d
-}
-
-/// What must be equal: the log without its timing columns, every generation's elite
-/// seed chain, the final evaluation's scores.
-fn outcome(dir: &Path) -> (Vec<String>, Vec<Vec<u64>>, serde_json::Value) {
-    let log = std::fs::read_to_string(dir.join("log.csv"))
-        .unwrap()
-        .lines()
-        .map(|l| l.split(',').take(8).collect::<Vec<_>>().join(","))
-        .collect();
-    let mut elites: Vec<PathBuf> = std::fs::read_dir(dir.join("elites"))
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .collect();
-    elites.sort();
-    let seeds = elites
-        .iter()
-        .map(|p| {
-            let v: serde_json::Value =
-                serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap();
-            serde_json::from_value(v["genome"]["seeds"].clone()).unwrap()
-        })
-        .collect();
-    let eval: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("eval.json")).unwrap()).unwrap();
-    (log, seeds, eval["scores"].clone())
-}
-
-/// Child processes killed on drop.
-struct Procs(Vec<Child>);
-
-impl Drop for Procs {
-    fn drop(&mut self) {
-        for c in &mut self.0 {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
-fn command(server: &RedisServer, args: &[&str]) -> Command {
-    let mut c = Command::new(BIN);
-    c.args(args).env_remove("DEEPGA_REDIS_PASSWORD_FILE");
-    match server.password() {
-        Some(pw) => c.env("DEEPGA_REDIS_PASSWORD", pw),
-        None => c.env_remove("DEEPGA_REDIS_PASSWORD"),
-    };
-    c
 }
 
 fn worker(server: &RedisServer, name: &str) -> Child {
@@ -340,9 +286,42 @@ fn worker_error_with(server: &RedisServer, env_password: Option<&str>, extra: &[
     err
 }
 
+/// Posts one training job of session `s1` (one episode of `Init(1)`, 100 frames) to the
+/// run's jobs stream, its consumer group made first, as a master of `version` whose run
+/// hashes to `config_hash` would.
+fn post_job(
+    con: &mut redis::Connection,
+    keys: &deepga::cluster::RunKeys,
+    version: &str,
+    config_hash: &str,
+) {
+    deepga::cluster::ensure_group(con, &keys.jobs).unwrap();
+    let job = deepga::cluster::JobMsg {
+        version: version.into(),
+        session: "s1".into(),
+        config_hash: config_hash.into(),
+        generation: 0,
+        phase: deepga::eval::Phase::Train,
+        pool_key: keys.pool("s1", 0, deepga::eval::Phase::Train),
+        sigma: 0.002,
+        index: 0,
+        job: deepga::eval::Job {
+            recipe: deepga::genome::Recipe::Init(1),
+            episode_seeds: vec![1],
+            frame_cap: 100,
+        },
+    };
+    let _: String = redis::Commands::xadd(
+        con,
+        &keys.jobs,
+        "*",
+        &[("job", serde_json::to_vec(&job).unwrap())],
+    )
+    .unwrap();
+}
+
 #[test]
 fn workers_refuse_other_builds_and_config_hashes() {
-    use redis::Commands;
     let server = RedisServer::start_with_user("deepga", &redis_support::random_password());
     let mut con = connection(&server);
     let cfg = Config::from_str_with(DEFAULT_CONFIG, "test", &tiny(600, 1)).unwrap();
@@ -421,29 +400,12 @@ fn workers_refuse_other_builds_and_config_hashes() {
 
     run.version = deepga::cluster::VERSION.into();
     publish(&mut con, &run);
-    deepga::cluster::ensure_group(&mut con, &keys.jobs).unwrap();
-    let job = deepga::cluster::JobMsg {
-        version: deepga::cluster::VERSION.into(),
-        session: "s1".into(),
-        config_hash: "0123456789abcdef".into(),
-        generation: 0,
-        phase: deepga::eval::Phase::Train,
-        pool_key: keys.pool("s1", 0, deepga::eval::Phase::Train),
-        sigma: 0.002,
-        index: 0,
-        job: deepga::eval::Job {
-            recipe: deepga::genome::Recipe::Init(1),
-            episode_seeds: vec![1],
-            frame_cap: 100,
-        },
-    };
-    let _: String = con
-        .xadd(
-            &keys.jobs,
-            "*",
-            &[("job", serde_json::to_vec(&job).unwrap())],
-        )
-        .unwrap();
+    post_job(
+        &mut con,
+        &keys,
+        deepga::cluster::VERSION,
+        "0123456789abcdef",
+    );
     let err = worker_error(&server, None);
     assert!(
         err.contains("config hash 0123456789abcdef") && err.contains("refusing"),
@@ -974,29 +936,7 @@ fn a_run_of_another_build_is_refused_and_the_other_runs_are_served() {
         claim_timeout_ms: 60_000,
     };
     let keys = deepga::cluster::RunKeys::new("other");
-    deepga::cluster::ensure_group(&mut con, &keys.jobs).unwrap();
-    let job = deepga::cluster::JobMsg {
-        version: version.clone(),
-        session: "s1".into(),
-        config_hash: cfg.hash(),
-        generation: 0,
-        phase: deepga::eval::Phase::Train,
-        pool_key: keys.pool("s1", 0, deepga::eval::Phase::Train),
-        sigma: 0.002,
-        index: 0,
-        job: deepga::eval::Job {
-            recipe: deepga::genome::Recipe::Init(1),
-            episode_seeds: vec![1],
-            frame_cap: 100,
-        },
-    };
-    let _: String = con
-        .xadd(
-            &keys.jobs,
-            "*",
-            &[("job", serde_json::to_vec(&job).unwrap())],
-        )
-        .unwrap();
+    post_job(&mut con, &keys, &version, &cfg.hash());
     let _: () = redis::pipe()
         .set(&keys.info, serde_json::to_vec(&info).unwrap())
         .set(&keys.lease, "s1")

@@ -4,16 +4,18 @@
 //! its timing columns, every elite, eval.json): a study; a study stopped by SIGINT to the
 //! batch shell (what `--signal=B:INT@N` sends before the time limit) that requeues itself
 //! and resumes; a train job stopped early and resumed by the next job.
+#[path = "support/run.rs"]
+mod run_support;
 #[path = "support/slurm.rs"]
 mod slurm_support;
 
+use run_support::{outcome, tempdir, BIN};
 use slurm_support::SlurmCluster;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Mutex;
 use std::time::Duration;
 
-const BIN: &str = env!("CARGO_BIN_EXE_deepga");
 const REPO: &str = env!("CARGO_MANIFEST_DIR");
 
 /// One cluster at a time: each one's node offers all of this machine's CPUs.
@@ -42,13 +44,6 @@ const RUNS: [&str; 4] = [
     "rs/frostbite-rs-seed-1",
     "rs/frostbite-rs-seed-2",
 ];
-
-fn tempdir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("deepga-slurm-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 /// Writes the plan into `dir` (results in `dir/results`); returns its path.
 fn write_plan(dir: &Path) -> PathBuf {
@@ -80,31 +75,6 @@ fn local_study(tag: &str) -> PathBuf {
         String::from_utf8_lossy(&out.stderr)
     );
     dir.join("results/frostbite")
-}
-
-/// What must be equal: the log without its timing columns, every generation's elite
-/// seed chain, the final evaluation's scores (as tests/cluster.rs compares).
-fn outcome(dir: &Path) -> (Vec<String>, Vec<Vec<u64>>, serde_json::Value) {
-    let read =
-        |p: PathBuf| std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-    let log = read(dir.join("log.csv"))
-        .lines()
-        .map(|l| l.split(',').take(8).collect::<Vec<_>>().join(","))
-        .collect();
-    let mut elites: Vec<PathBuf> = std::fs::read_dir(dir.join("elites"))
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .collect();
-    elites.sort();
-    let seeds = elites
-        .iter()
-        .map(|p| {
-            let v: serde_json::Value = serde_json::from_str(&read(p.clone())).unwrap();
-            serde_json::from_value(v["genome"]["seeds"].clone()).unwrap()
-        })
-        .collect();
-    let eval: serde_json::Value = serde_json::from_str(&read(dir.join("eval.json"))).unwrap();
-    (log, seeds, eval["scores"].clone())
 }
 
 /// `sbatch` of the script on one node with all its CPUs; Redis on a free port with its

@@ -1,6 +1,10 @@
 //! `deepga study` end to end on a small plan: 2 games x 3 variants (standard, released,
 //! random search) x 2 seeds at a tiny budget, with real ALE and libtorch. The second
 //! invocation finds every run finished; an interrupted run is resumed.
+#[path = "support/run.rs"]
+mod run_support;
+
+use run_support::{outcome, tempdir, BIN};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -11,7 +15,7 @@ fn deepga(args: &[&str]) -> (bool, String) {
 /// Runs the binary in `cwd` (a temporary folder: a plan's relative `results` lands
 /// there, never in the source tree).
 fn deepga_in(cwd: &Path, args: &[&str]) -> (bool, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_deepga"))
+    let out = Command::new(BIN)
         .current_dir(cwd)
         .args(args)
         .output()
@@ -39,13 +43,6 @@ const SET: [&str; 12] = [
     "ga.lockstep=2",
 ];
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("deepga-study-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
 fn write_plan(dir: &Path) -> PathBuf {
     let set: Vec<String> = SET.iter().map(|s| format!("{s:?}")).collect();
     let plan = format!(
@@ -63,7 +60,7 @@ fn write_plan(dir: &Path) -> PathBuf {
 
 #[test]
 fn a_small_study_runs_skips_finished_runs_and_resumes_interrupted_ones() {
-    let dir = tmp("small");
+    let dir = tempdir("small");
     let plan = write_plan(&dir);
     let results = dir.join("results");
     // One run interrupted before its first generation finished: its folder and config
@@ -162,7 +159,7 @@ fn a_small_study_runs_skips_finished_runs_and_resumes_interrupted_ones() {
 
 #[test]
 fn bad_plans_are_refused_with_the_problem_named() {
-    let dir = tmp("bad");
+    let dir = tempdir("bad");
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("plan.toml");
     let p = path.display().to_string();
@@ -196,11 +193,11 @@ fn run_outcome(dir: &Path) -> (Vec<String>, String) {
 
 #[test]
 fn two_studies_on_one_plan_share_its_runs_and_never_write_one_folder_twice() {
-    let dir = tmp("two");
+    let dir = tempdir("two");
     let plan = write_plan(&dir);
     let p = plan.display().to_string();
     let spawn = || {
-        Command::new(env!("CARGO_BIN_EXE_deepga"))
+        Command::new(BIN)
             .args(["study", "--quiet", &p])
             .output()
             .unwrap()
@@ -230,7 +227,7 @@ fn two_studies_on_one_plan_share_its_runs_and_never_write_one_folder_twice() {
     assert_eq!(text.matches("finished, skipped").count(), 12, "{text}");
     // Every run equals the same run made alone, so no generation was written twice.
     let results = dir.join("results");
-    let alone = tmp("two-alone");
+    let alone = tempdir("two-alone");
     for (game, variant, seed) in [("frostbite", "standard", 1), ("breakout", "rs", 2)] {
         let run = results.join(format!("{game}/{variant}/{game}-{variant}-seed-{seed}"));
         let mut args = vec![
@@ -258,7 +255,7 @@ fn two_studies_on_one_plan_share_its_runs_and_never_write_one_folder_twice() {
 
 #[test]
 fn a_second_resume_of_a_folder_is_refused_and_the_run_is_unchanged() {
-    let dir = tmp("resume2");
+    let dir = tempdir("resume2");
     let run = dir.join("run");
     let d = run.display().to_string();
     let mut base = vec!["train", "--quiet", "--seed", "3"];
@@ -277,7 +274,7 @@ fn a_second_resume_of_a_folder_is_refused_and_the_run_is_unchanged() {
     let (ok, text) = deepga(&args);
     assert!(ok, "{text}");
     let spawn = || {
-        Command::new(env!("CARGO_BIN_EXE_deepga"))
+        Command::new(BIN)
             .args(["resume", "--quiet", &d])
             .output()
             .unwrap()
@@ -322,30 +319,6 @@ fn a_second_resume_of_a_folder_is_refused_and_the_run_is_unchanged() {
     assert_eq!(commands, ["train", "resume"]);
     assert_eq!(sessions[1]["build_id"], deepga::provenance::BUILD_ID);
     assert!(!sessions[1]["cpu"].as_str().unwrap().is_empty());
-}
-
-/// What must be equal between two studies' runs: the log without its timing columns,
-/// every generation's elite file (seed chain and scores), `eval.json` without its
-/// elite's path.
-fn outcome(dir: &Path) -> (Vec<String>, Vec<String>, serde_json::Value) {
-    let log = std::fs::read_to_string(dir.join("log.csv"))
-        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
-        .lines()
-        .map(|l| l.split(',').take(8).collect::<Vec<_>>().join(","))
-        .collect();
-    let mut elites: Vec<PathBuf> = std::fs::read_dir(dir.join("elites"))
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .collect();
-    elites.sort();
-    let elites = elites
-        .iter()
-        .map(|p| std::fs::read_to_string(p).unwrap())
-        .collect();
-    let mut eval: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("eval.json")).unwrap()).unwrap();
-    eval["elite"] = serde_json::Value::Null;
-    (log, elites, eval)
 }
 
 /// A plan of 4 tiny runs (frostbite and breakout, seeds 1 and 2, the standard net) of
@@ -403,14 +376,14 @@ fn wait_for(what: &str, child: &mut std::process::Child, mut done: impl FnMut() 
 fn a_concurrent_study_equals_the_sequential_one_through_ctrl_c_and_sigkill() {
     let gens = 6;
     // The reference: one run after another.
-    let seq = tmp("seq");
+    let seq = tempdir("seq");
     let (plan, seq_runs) = four_runs(&seq, gens);
     let (ok, text) = deepga(&["study", "--quiet", &plan.display().to_string()]);
     assert!(ok, "{text}");
     assert!(text.contains("study: 1 run(s) at a time"), "{text}");
 
     // Two at a time: each run gets 1 of its 2 threads.
-    let con = tmp("con");
+    let con = tempdir("con");
     let (plan, con_runs) = four_runs(&con, gens);
     let p = plan.display().to_string();
     let (ok, text) = deepga(&["study", "--quiet", "--concurrent", "2", &p]);
@@ -428,11 +401,11 @@ fn a_concurrent_study_equals_the_sequential_one_through_ctrl_c_and_sigkill() {
     // Ctrl-C with two runs in flight stops both after their checkpoints and starts no
     // other; SIGKILL later; the same command then finishes the study, equal to the
     // sequential one.
-    let int = tmp("int");
+    let int = tempdir("int");
     let (plan, int_runs) = four_runs(&int, gens);
     let p = plan.display().to_string();
     let spawn = || {
-        Command::new(env!("CARGO_BIN_EXE_deepga"))
+        Command::new(BIN)
             .args(["study", "--quiet", "--concurrent", "2", &p])
             .stdout(std::process::Stdio::piped())
             .stderr(std::process::Stdio::piped())
@@ -495,7 +468,7 @@ fn a_concurrent_study_equals_the_sequential_one_through_ctrl_c_and_sigkill() {
 
 #[test]
 fn concurrent_zero_is_refused() {
-    let dir = tmp("zero");
+    let dir = tempdir("zero");
     let (plan, _) = four_runs(&dir, 1);
     let (ok, text) = deepga(&[
         "study",

@@ -8,14 +8,16 @@
 //! bounded, so that shows as a failure naming the cause, never as a hang.
 #[path = "support/redis.rs"]
 mod redis_support;
+#[path = "support/run.rs"]
+mod run_support;
 
-use redis_support::RedisServer;
+use redis_support::{command, RedisServer};
+use run_support::{outcome, tempdir, Procs, BIN};
 use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-const BIN: &str = env!("CARGO_BIN_EXE_deepga");
 /// Far above the few seconds these tiny studies take.
 const LIMIT: Duration = Duration::from_secs(300);
 
@@ -32,13 +34,6 @@ const SET: [&str; 10] = [
     "env.eval_frame_cap=300",
 ];
 
-fn tempdir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("deepga-study-cluster-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
 /// A plan of 4 tiny runs (frostbite, seeds 1 to 4) under `dir`; its path and run folders.
 fn plan(dir: &Path) -> (String, Vec<PathBuf>) {
     let set: Vec<String> = SET.iter().map(|s| format!("{s:?}")).collect();
@@ -54,50 +49,6 @@ fn plan(dir: &Path) -> (String, Vec<PathBuf>) {
         .map(|s| results.join(format!("frostbite/standard/frostbite-standard-seed-{s}")))
         .collect();
     (path.display().to_string(), runs)
-}
-
-/// The log without its timing columns, every elite file, eval.json without its path.
-fn outcome(dir: &Path) -> (Vec<String>, Vec<String>, serde_json::Value) {
-    let log = std::fs::read_to_string(dir.join("log.csv"))
-        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
-        .lines()
-        .map(|l| l.split(',').take(8).collect::<Vec<_>>().join(","))
-        .collect();
-    let mut elites: Vec<PathBuf> = std::fs::read_dir(dir.join("elites"))
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .collect();
-    elites.sort();
-    let elites = elites
-        .iter()
-        .map(|p| std::fs::read_to_string(p).unwrap())
-        .collect();
-    let mut eval: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("eval.json")).unwrap()).unwrap();
-    eval["elite"] = serde_json::Value::Null;
-    (log, elites, eval)
-}
-
-/// Child processes killed on drop.
-struct Procs(Vec<Child>);
-
-impl Drop for Procs {
-    fn drop(&mut self) {
-        for c in &mut self.0 {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
-fn command(server: &RedisServer, args: &[&str]) -> Command {
-    let mut c = Command::new(BIN);
-    c.args(args).env_remove("DEEPGA_REDIS_PASSWORD_FILE");
-    match server.password() {
-        Some(pw) => c.env("DEEPGA_REDIS_PASSWORD", pw),
-        None => c.env_remove("DEEPGA_REDIS_PASSWORD"),
-    };
-    c
 }
 
 fn worker(server: &RedisServer, name: &str) -> Child {

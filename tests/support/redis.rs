@@ -17,21 +17,34 @@
 //! `DEEPGA_REDIS_SERVER` may name another binary.
 #![allow(dead_code)]
 
+#[path = "private.rs"]
+mod private;
+
+use private::{private_temp_dir, write_private};
+
 use std::fs;
 use std::io::{self, BufRead, BufReader, Write};
 use std::net::{Ipv4Addr, SocketAddr, TcpListener, TcpStream};
-use std::os::unix::fs::{DirBuilderExt, OpenOptionsExt};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 /// How long `start`/`restart` wait for the server to answer PING.
 pub const READY_TIMEOUT: Duration = Duration::from_secs(10);
 
-static NEXT_ID: AtomicUsize = AtomicUsize::new(0);
-
 /// A running redis-server on 127.0.0.1, killed on Drop.
+/// `deepga ARGS` with the password of `server` in `DEEPGA_REDIS_PASSWORD` (none for an
+/// open server), whatever the test's own environment holds.
+pub fn command(server: &RedisServer, args: &[&str]) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_deepga"));
+    c.args(args).env_remove("DEEPGA_REDIS_PASSWORD_FILE");
+    match server.password() {
+        Some(pw) => c.env("DEEPGA_REDIS_PASSWORD", pw),
+        None => c.env_remove("DEEPGA_REDIS_PASSWORD"),
+    };
+    c
+}
+
 pub struct RedisServer {
     port: u16,
     username: Option<String>,
@@ -190,7 +203,7 @@ impl RedisServer {
             );
             assert!(password.is_some(), "an ACL user needs a password");
         }
-        let dir = private_temp_dir();
+        let dir = private_temp_dir("deepga-redis-test", 0o700);
         let mut server = RedisServer {
             port: 0,
             username: username.map(str::to_owned),
@@ -374,39 +387,4 @@ fn percent_encode(s: &str) -> String {
             }
         })
         .collect()
-}
-
-fn write_private(path: &Path, contents: &[u8]) -> io::Result<()> {
-    let mut f = fs::OpenOptions::new()
-        .write(true)
-        .create(true)
-        .truncate(true)
-        .mode(0o600)
-        .open(path)?;
-    f.write_all(contents)
-}
-
-fn private_temp_dir() -> PathBuf {
-    let nanos = SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.subsec_nanos())
-        .unwrap_or(0);
-    let base = std::env::temp_dir();
-    for attempt in 0..100u32 {
-        let dir = base.join(format!(
-            "deepga-redis-test-{}-{}-{}",
-            std::process::id(),
-            NEXT_ID.fetch_add(1, Ordering::Relaxed),
-            nanos.wrapping_add(attempt)
-        ));
-        match fs::DirBuilder::new().mode(0o700).create(&dir) {
-            Ok(()) => return dir,
-            Err(e) if e.kind() == io::ErrorKind::AlreadyExists => continue,
-            Err(e) => panic!("create {}: {e}", dir.display()),
-        }
-    }
-    panic!(
-        "could not create a temporary directory under {}",
-        base.display()
-    );
 }

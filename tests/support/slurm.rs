@@ -20,19 +20,21 @@
 //! never skipped. SlurmUser is the test's user: root here (munged then needs `--force`).
 #![allow(dead_code)]
 
+#[path = "private.rs"]
+mod private;
+
+use private::{private_temp_dir, write_private};
+
 use std::fs;
 use std::io::{self, Read};
 use std::net::{Ipv4Addr, TcpListener};
-use std::os::unix::fs::{DirBuilderExt, OpenOptionsExt, PermissionsExt};
+use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 /// How long `start` waits for the controller and the node to come up.
 pub const READY_TIMEOUT: Duration = Duration::from_secs(60);
-
-static NEXT_ID: AtomicUsize = AtomicUsize::new(0);
 
 /// A running one-node SLURM on 127.0.0.1; Drop stops it.
 pub struct SlurmCluster {
@@ -67,7 +69,7 @@ impl JobInfo {
 impl SlurmCluster {
     /// Starts munged, slurmctld and slurmd; returns once the node is idle.
     pub fn start() -> Self {
-        let dir = private_temp_dir();
+        let dir = private_temp_dir("deepga-slurm-test", 0o755);
         let node = short_hostname();
         let cpus = std::thread::available_parallelism()
             .map(|n| n.get())
@@ -396,39 +398,4 @@ fn current_user() -> String {
 pub fn free_port() -> u16 {
     let listener = TcpListener::bind((Ipv4Addr::LOCALHOST, 0)).expect("bind 127.0.0.1:0");
     listener.local_addr().expect("local_addr").port()
-}
-
-fn write_private(path: &Path, contents: &[u8]) -> io::Result<()> {
-    use std::io::Write;
-    let mut f = fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .mode(0o600)
-        .open(path)?;
-    f.write_all(contents)
-}
-
-fn private_temp_dir() -> PathBuf {
-    let nanos = SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.subsec_nanos())
-        .unwrap_or(0);
-    let base = std::env::temp_dir();
-    for attempt in 0..100u32 {
-        let dir = base.join(format!(
-            "deepga-slurm-test-{}-{}-{}",
-            std::process::id(),
-            NEXT_ID.fetch_add(1, Ordering::Relaxed),
-            nanos.wrapping_add(attempt)
-        ));
-        match fs::DirBuilder::new().mode(0o755).create(&dir) {
-            Ok(()) => return dir,
-            Err(e) if e.kind() == io::ErrorKind::AlreadyExists => continue,
-            Err(e) => panic!("create {}: {e}", dir.display()),
-        }
-    }
-    panic!(
-        "could not create a temporary directory under {}",
-        base.display()
-    );
 }
