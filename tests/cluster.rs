@@ -47,23 +47,7 @@ fn local_run(overrides: &[String], tag: &str) -> PathBuf {
 }
 
 fn worker(server: &RedisServer, name: &str) -> Child {
-    command(
-        server,
-        &[
-            "worker",
-            "--redis",
-            &server.url(),
-            "--threads",
-            "1",
-            "--name",
-            name,
-            "--quiet",
-        ],
-    )
-    .stdout(Stdio::null())
-    .stderr(Stdio::null())
-    .spawn()
-    .unwrap()
+    worker_threads(server, name, 1)
 }
 
 fn master_args<'a>(server_url: &'a str, dir: &'a str, overrides: &'a [String]) -> Vec<&'a str> {
@@ -748,6 +732,7 @@ fn a_second_master_of_a_live_run_is_refused() {
     assert!(!second.exists(), "the refused run wrote nothing");
 }
 
+/// A quiet `deepga worker` of `threads` threads, its output discarded.
 fn worker_threads(server: &RedisServer, name: &str, threads: usize) -> Child {
     let t = threads.to_string();
     command(
