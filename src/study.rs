@@ -485,7 +485,12 @@ pub fn run_study(
     clear_report(&out)?;
     let table = report::table(&plan.results, &out, plan.published)?;
     let charts = report::plot(&plan.results, &out, 1)?;
-    report::html::write_report(&plan.results, &out, plan.published)?;
+    report::html::write_report(
+        &plan.results,
+        &out,
+        plan.published,
+        &report::seeds::SeedOptions::default(),
+    )?;
     Ok(StudyReport {
         runs: done,
         stopped: false,

@@ -527,3 +527,29 @@ fn html_report_renders_in_chromium_with_the_tables_numbers() {
     );
     let _ = fs::remove_dir_all(&root);
 }
+
+#[test]
+fn html_report_takes_the_tables_bootstrap_settings() {
+    let root = temp_root("html-reps");
+    let results = root.join("results");
+    synthetic_tree(&results);
+    let r = results.display().to_string();
+    let t = root.join("table").display().to_string();
+    let settings = ["--reps", "2000", "--seed", "3"];
+    let (ok, _, err) = deepga(&[&["table", &r, "--out", &t][..], &settings].concat());
+    assert!(ok, "{err}");
+    let md = fs::read_to_string(root.join("table/across-seeds.md")).unwrap();
+    let p = root.join("page").display().to_string();
+    let (ok, _, err) = deepga(&[&["report", &r, "--out", &p][..], &settings].concat());
+    assert!(ok, "{err}");
+    let html = fs::read_to_string(root.join("page/index.html")).unwrap();
+    assert!(html.contains("(2000 resamples, seed 3)"), "the caption");
+    // The page's across-seeds cells are the table's, row for row.
+    let cells = dom_table(&html, "across-seeds");
+    assert!(!cells.is_empty());
+    for row in &cells {
+        let line = format!("| {} |", row.join(" | "));
+        assert!(md.contains(&line), "{line} not in\n{md}");
+    }
+    let _ = fs::remove_dir_all(&root);
+}

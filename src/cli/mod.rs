@@ -173,6 +173,12 @@ pub enum Cmd {
         /// Add the thesis' published numbers to the table.
         #[arg(long)]
         published: bool,
+        /// Bootstrap resamples of the across-seeds CIs (as `deepga table --reps`).
+        #[arg(long, default_value_t = deepga::report::seeds::DEFAULT_REPS)]
+        reps: usize,
+        /// Seed of the across-seeds bootstrap (as `deepga table --seed`).
+        #[arg(long, default_value_t = deepga::report::seeds::DEFAULT_SEED)]
+        seed: u64,
     },
     /// Train with the deep GA. Without CONFIG, the embedded default (a short Frostbite run).
     Train {
@@ -433,7 +439,14 @@ pub fn run() -> Result<ExitCode> {
             results,
             out,
             published,
-        } => report::html(&results, out, published)?,
+            reps,
+            seed,
+        } => report::html(
+            &results,
+            out,
+            published,
+            &deepga::report::seeds::SeedOptions { reps, seed },
+        )?,
         Cmd::Train {
             config,
             overrides,

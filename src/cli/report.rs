@@ -62,9 +62,14 @@ pub fn status(results: &Path, watch: bool, interval: f64) -> Result<()> {
 }
 
 /// `deepga report`: the HTML page.
-pub fn html(results: &Path, out: Option<PathBuf>, published: bool) -> Result<()> {
+pub fn html(
+    results: &Path,
+    out: Option<PathBuf>,
+    published: bool,
+    seeds: &deepga::report::seeds::SeedOptions,
+) -> Result<()> {
     let out = out.unwrap_or_else(|| results.join("report"));
-    let path = deepga::report::html::write_report(results, &out, published)?;
+    let path = deepga::report::html::write_report(results, &out, published, seeds)?;
     println!("wrote {}", path.display());
     Ok(())
 }

@@ -85,8 +85,9 @@ fn html_table(h: &mut String, id: &str, header: &[String], body: &[Vec<String>])
     h.push_str("</tbody></table>\n");
 }
 
-/// The page's HTML for the results tree `root`.
-pub fn render(root: &Path, published: bool) -> Result<String, ReportError> {
+/// The page's HTML for the results tree `root`; the across-seeds table's bootstrap
+/// as `seeds` says (as `deepga table --reps --seed`).
+pub fn render(root: &Path, published: bool, seeds: &SeedOptions) -> Result<String, ReportError> {
     let runs = load_runs(root)?;
     if runs.is_empty() {
         return Err(ReportError::NoRuns(root.to_path_buf()));
@@ -118,7 +119,7 @@ pub fn render(root: &Path, published: bool) -> Result<String, ReportError> {
     h.push_str("<p>The thesis' test: best of 5 elites, 30 episodes each. Mean of the final elites' evaluations (the best run per side), the difference in percent, Welch's and Mann-Whitney's p (two-sided) over that elite's episodes; the cells of <code>deepga table</code>.</p>\n");
     html_table(&mut h, "table72", &header, &body);
 
-    let across = across_seeds(&runs, &SeedOptions::default())?;
+    let across = across_seeds(&runs, seeds)?;
     h.push_str("<h2 id=\"seeds\">Across seeds: every run one sample</h2>\n");
     let _ = writeln!(h, "<p>{}.</p>", esc(&seeds::caption(&across)));
     let (sh, sb) = seeds::display_rows(&across);
@@ -236,12 +237,17 @@ pub fn render(root: &Path, published: bool) -> Result<String, ReportError> {
 
 /// Writes [`render`]'s page to `out_dir/index.html` (the folder created if missing);
 /// an existing page is never overwritten ([`ReportError::OutputExists`]).
-pub fn write_report(root: &Path, out_dir: &Path, published: bool) -> Result<PathBuf, ReportError> {
+pub fn write_report(
+    root: &Path,
+    out_dir: &Path,
+    published: bool,
+    seeds: &SeedOptions,
+) -> Result<PathBuf, ReportError> {
     let path = out_dir.join(REPORT_HTML);
     if path.exists() {
         return Err(ReportError::OutputExists(path));
     }
-    let page = render(root, published)?;
+    let page = render(root, published, seeds)?;
     std::fs::create_dir_all(out_dir).map_err(|source| ReportError::Io {
         path: out_dir.to_path_buf(),
         source,
