@@ -55,20 +55,15 @@ pub fn cpu_model() -> String {
 /// The SIMD kernels deepga picks on this CPU (chosen at run time, the same for the
 /// whole process).
 pub fn kernels() -> &'static str {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            "AVX-512F (batched fc: pairs kernel; direct convolutions: 16 lanes)"
-        } else if std::arch::is_x86_feature_detected!("avx2")
-            && std::arch::is_x86_feature_detected!("fma")
-        {
-            "AVX2 + FMA, no AVX-512 (batched fc: 4 x 3 tiles; direct convolutions: 8 lanes)"
-        } else {
-            "no AVX2 + FMA: the portable kernels (software fma, slow)"
-        }
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
+    // The kernels' own detection (crate::nn::cpu_features), so this names what they run.
+    let f = crate::nn::cpu_features();
+    if f.avx512f {
+        "AVX-512F (batched fc: pairs kernel; direct convolutions: 16 lanes)"
+    } else if f.avx2_fma() {
+        "AVX2 + FMA, no AVX-512 (batched fc: 4 x 3 tiles; direct convolutions: 8 lanes)"
+    } else if cfg!(target_arch = "x86_64") {
+        "no AVX2 + FMA: the portable kernels (software fma, slow)"
+    } else {
         "not x86-64: the portable kernels"
     }
 }

@@ -50,12 +50,19 @@ pub mod layout;
 pub mod recurrence;
 pub mod winograd;
 
+pub use kernels::Features;
 pub use layout::{
     conv1_shape, layout, recurrent_iters, same_pad, Arch, ConvImpl, Entry, Init, IoShape, Layout,
     NetConfig, Recurrent, RecurrentConv, RecurrentImpl, AUTHOR_REC_ITERS, DEFAULT_REC_DROPOUT,
     DEFAULT_REC_INIT_STD,
 };
 pub use recurrence::ConvKernel;
+
+/// The CPU features the SIMD kernels use, as they detected them (once per process):
+/// what picks every kernel, so what `deepga --version` and run provenance report.
+pub fn cpu_features() -> Features {
+    kernels::features()
+}
 
 /// Errors building or running a network.
 #[derive(Debug, thiserror::Error)]
