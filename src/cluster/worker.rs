@@ -6,8 +6,9 @@
 //! starting after the run the thread served last, so every run with jobs gets its share
 //! of every thread (no run starves, whatever the others queue). The same script posts
 //! the thread's last answer and returns the run's batch marker with the entry: one
-//! round trip a job. When no run has a job the thread blocks on all the streams at once. Parameters come from one
-//! [`BudgetCache`] per process (a map per run under one `--cache-mb` budget).
+//! round trip a job. When no run has a job the thread blocks on all the streams at
+//! once. Parameters come from one [`BudgetCache`] per process (a map per run under one
+//! `--cache-mb` budget).
 use super::{
     field, get_json, BatchInfo, ClusterError, ClusterOptions, JobMsg, Link, ResultMeta, RunInfo,
     RunKeys, GROUP, RUNS, VERSION, WORKER_PREFIX, WORKER_TTL,
@@ -671,10 +672,9 @@ fn thread_loop(shared: &Shared, thread: usize, consumer: &str) -> Result<(), Clu
         }
         nets.retain(|(p, _)| runs.iter().any(|r| r.plays.contains(p)));
         let r = runs.len();
-        let order: Vec<&Arc<LiveRun>> = (0..r).map(|i| &runs[(cursor + i) % r]).collect();
-        let keys: Vec<(String, String)> = order
-            .iter()
-            .map(|r| (r.keys.jobs.clone(), r.keys.batch.clone()))
+        let keys: Vec<(String, String)> = (0..r)
+            .map(|i| &runs[(cursor + i) % r].keys)
+            .map(|k| (k.jobs.clone(), k.batch.clone()))
             .collect();
         let entries = match step(&mut link, &script, consumer, &mut answer, &keys)? {
             Some(t) => vec![t],
@@ -688,10 +688,9 @@ fn thread_loop(shared: &Shared, thread: usize, consumer: &str) -> Result<(), Clu
                 continue;
             };
             cursor = pos + 1;
-            if let Some(a) = answer.take() {
+            if answer.is_some() {
                 // Two entries from one blocking read: post the first's answer now.
-                let mut a = Some(a);
-                step(&mut link, &script, consumer, &mut a, &[])?;
+                step(&mut link, &script, consumer, &mut answer, &[])?;
             }
             answer = play_entry(shared, &mut link, &mut nets, &runs[pos], consumer, taken)?;
         }
@@ -717,7 +716,7 @@ fn play_entry(
         stream,
         id,
         job,
-        batch,
+        mut batch,
     } = taken;
     let (stream, id) = (stream.as_str(), id.as_str());
     let msg: JobMsg = match job.map(|b| serde_json::from_slice(&b)) {
@@ -733,7 +732,6 @@ fn play_entry(
     let mut run = run.clone();
     // The batch marker read with the entry is the run's current one, unless the entry
     // belongs to a session the registry has not shown yet (read it again then).
-    let mut batch = batch;
     if msg.session != run.info.session {
         batch = None;
         // A new session of the run (resumed) that the registry has not shown yet, or a
