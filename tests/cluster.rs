@@ -164,6 +164,32 @@ fn es_nsra_es_ga_ns_and_bf16_on_two_workers_give_the_local_runs_bit_for_bit() {
             json(&dir, "checkpoint.json")["search"],
             "{tag}: the archive and the optimiser's counters"
         );
+        // The evolution strategies' update ran on the workers (phase `update` rows of
+        // jobs.csv, one per block of parameters, each named by the worker that summed
+        // it), and on the local run's threads.
+        let update_workers = |d: &Path| -> Vec<String> {
+            std::fs::read_to_string(d.join("jobs.csv"))
+                .unwrap()
+                .lines()
+                .filter(|l| l.split(',').nth(1) == Some("update"))
+                .map(|l| l.split(',').nth(5).unwrap().to_string())
+                .collect()
+        };
+        let (theirs, ours) = (update_workers(&dir), update_workers(&local));
+        if tag == "gans" || tag == "bf16" {
+            assert!(theirs.is_empty() && ours.is_empty(), "{tag}: {theirs:?}");
+        } else {
+            assert!(!theirs.is_empty(), "{tag}: no update jobs on the workers");
+            assert_eq!(theirs.len(), ours.len(), "{tag}");
+            assert!(
+                theirs.iter().all(|w| w.starts_with("es")),
+                "{tag}: {theirs:?}"
+            );
+            assert!(
+                ours.iter().all(|w| w.starts_with("local/")),
+                "{tag}: {ours:?}"
+            );
+        }
     }
 }
 
@@ -351,6 +377,7 @@ fn post_job(
             frame_cap: 100,
             behaviour: false,
         },
+        sum: None,
     };
     let _: String = redis::Commands::xadd(
         con,

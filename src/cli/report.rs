@@ -124,12 +124,8 @@ pub fn cluster_plan(
     let gbps = master_bandwidth.unwrap_or(plan::DEFAULT_MASTER_GBPS);
     let mut master_update: Option<plan::MasterUpdate> = None;
     for (r, d) in runs.iter_mut().zip(run_dirs) {
-        if let Some(bytes) = plan::load_update_bytes(d)? {
-            let m = plan::MasterUpdate {
-                bytes,
-                gbps,
-                seconds: bytes as f64 / (gbps * 1e9),
-            };
+        if let Some((pairs, params)) = plan::load_update_shape(d)? {
+            let m = plan::master_update(r, pairs, params, gbps);
             r.master_seconds = m.seconds;
             if master_update.is_none_or(|o| m.seconds > o.seconds) {
                 master_update = Some(m);

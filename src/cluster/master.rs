@@ -15,7 +15,8 @@ use super::{
 };
 use crate::config::Config;
 use crate::eval::{
-    io_shape, make_env, split_jobs, Batch, Episode, EvalError, Evaluator, Job, OnJob, Phase,
+    io_shape, make_env, split_jobs, Batch, Episode, EvalError, Evaluator, Job, NoiseSum, OnJob,
+    Phase,
 };
 use crate::genome::{Genome, ParamCache};
 use crate::nn::{layout, IoShape, Layout};
@@ -270,6 +271,36 @@ impl RedisEvaluator {
                     sigma: batch.sigma,
                     index,
                     job: job.clone(),
+                    sum: None,
+                })
+                .unwrap_or_default()
+            })
+            .collect()
+    }
+
+    /// The messages of a sum's jobs: one per range of [`NoiseSum::jobs`], an empty
+    /// play job each.
+    fn sum_msgs(&self, sum: &NoiseSum, pool_key: &str) -> Vec<Vec<u8>> {
+        sum.jobs()
+            .into_iter()
+            .enumerate()
+            .map(|(index, range)| {
+                serde_json::to_vec(&JobMsg {
+                    version: VERSION.to_string(),
+                    session: self.run.session.clone(),
+                    config_hash: self.run.config_hash.clone(),
+                    generation: sum.generation,
+                    phase: Phase::Update,
+                    pool_key: pool_key.to_string(),
+                    sigma: 0.0,
+                    index,
+                    job: Job {
+                        recipe: crate::genome::Recipe::Cached(0),
+                        episode_seeds: Vec::new(),
+                        frame_cap: 0,
+                        behaviour: false,
+                    },
+                    sum: Some(range),
                 })
                 .unwrap_or_default()
             })
@@ -359,12 +390,17 @@ fn dense_entries(batch: &Batch, pool_key: &str) -> Vec<(String, Vec<u8>)> {
     out
 }
 
+/// The key of an update batch's [`NoiseSum`] (JSON), beside its (empty) pool.
+pub fn sum_key(pool_key: &str) -> String {
+    format!("{pool_key}:sum")
+}
+
 /// Publishes the batch: pool, batch marker, then the given jobs (one pipeline).
 fn publish_batch(
     con: &mut Connection,
     keys: &RunKeys,
     info: &BatchInfo,
-    pool: &[Genome],
+    pool: &[u8],
     extra: &[(String, Vec<u8>)],
     jobs: &[&[u8]],
 ) -> Result<(), RedisError> {
@@ -373,14 +409,10 @@ fn publish_batch(
     for (k, v) in extra {
         p.set_ex(k, v.as_slice(), POOL_TTL_SECS).ignore();
     }
-    p.set_ex(
-        &info.pool_key,
-        serde_json::to_vec(pool).unwrap_or_default(),
-        POOL_TTL_SECS,
-    )
-    .ignore()
-    .set(&keys.batch, serde_json::to_vec(info).unwrap_or_default())
-    .ignore();
+    p.set_ex(&info.pool_key, pool, POOL_TTL_SECS)
+        .ignore()
+        .set(&keys.batch, serde_json::to_vec(info).unwrap_or_default())
+        .ignore();
     for j in jobs {
         p.xadd(&keys.jobs, "*", &[("job", *j)]).ignore();
     }
@@ -415,6 +447,12 @@ impl Evaluator for RedisEvaluator {
 
     fn plays_final(&self) -> bool {
         true
+    }
+
+    /// The sum's jobs on the workers (each reads its ranges of the slices from its own
+    /// noise table): the master reads no noise and gathers `4 n` bytes.
+    fn noise_sum(&mut self, sum: &NoiseSum, on_job: OnJob) -> Result<Vec<f32>, EvalError> {
+        Ok(self.sum_on_workers(sum, on_job)?)
     }
 }
 
@@ -460,8 +498,115 @@ impl RedisEvaluator {
             })
             .collect();
         let msgs = self.job_msgs(batch, &played, &info.pool_key);
-        let n = msgs.len();
         let extra = dense_entries(batch, &info.pool_key);
+        let pool = serde_json::to_vec(&batch.pool).unwrap_or_default();
+        let results_key = self.keys.results.clone();
+        let mut sub: Vec<Vec<Episode>> = vec![Vec::new(); msgs.len()];
+        // The cache is lent to `prepare` while `run_batch` holds `self`.
+        let mut cache = std::mem::replace(&mut self.cache, ParamCache::new(self.layout.clone()));
+        let r = {
+            let cache = &mut cache;
+            let (pool_genomes, sigma) = (&batch.pool, batch.sigma);
+            // While the workers play, follow the pool here too (one mutation per member),
+            // for the elite's parameters.
+            let mut prepare = || {
+                cache
+                    .prepare(pool_genomes, sigma)
+                    .map(|_| ())
+                    .map_err(|e| ClusterError::from(EvalError::from(e)))
+            };
+            let mut accept = |index: usize, payload: &[u8], time: &crate::eval::JobTime| {
+                let episodes: Vec<Episode> =
+                    serde_json::from_slice(payload).map_err(|e| ClusterError::Protocol {
+                        stream: results_key.clone(),
+                        msg: format!("episodes of job {index}: {e}"),
+                    })?;
+                let want = played[index].episode_seeds.len();
+                if episodes.len() != want {
+                    return Err(ClusterError::Protocol {
+                        stream: results_key.clone(),
+                        msg: format!(
+                            "job {index} returned {} episodes for {want} seeds",
+                            episodes.len(),
+                        ),
+                    });
+                }
+                on_job(time, &episodes);
+                sub[index] = episodes;
+                Ok(())
+            };
+            self.run_batch(&info, &pool, &extra, &msgs, &mut prepare, &mut accept)
+        };
+        self.cache = cache;
+        r?;
+        // Each job's episodes back in episode order.
+        let mut out: Vec<Vec<Episode>> = vec![Vec::new(); batch.jobs.len()];
+        for ((i, _), eps) in plan.iter().zip(sub) {
+            out[*i].extend(eps);
+        }
+        Ok(out)
+    }
+
+    /// [`Evaluator::noise_sum`] on the workers: the sum at `<pool key>:sum` (JSON), one
+    /// job per range; each result is the range's f32s (little-endian bytes, compared
+    /// byte for byte with any duplicate like episodes).
+    fn sum_on_workers(&mut self, sum: &NoiseSum, on_job: OnJob) -> Result<Vec<f32>, ClusterError> {
+        self.check_lease()?;
+        let info = BatchInfo {
+            session: self.run.session.clone(),
+            generation: sum.generation,
+            phase: Phase::Update,
+            pool_key: self
+                .keys
+                .pool(&self.run.session, sum.generation, Phase::Update),
+        };
+        let msgs = self.sum_msgs(sum, &info.pool_key);
+        let extra = vec![(
+            sum_key(&info.pool_key),
+            serde_json::to_vec(sum).unwrap_or_default(),
+        )];
+        let ranges = sum.jobs();
+        let results_key = self.keys.results.clone();
+        let mut out = vec![0f32; sum.n];
+        let mut accept = |index: usize, payload: &[u8], time: &crate::eval::JobTime| {
+            let r = ranges[index].clone();
+            match super::bytes_f32(payload) {
+                Some(v) if v.len() == r.len() => {
+                    out[r].copy_from_slice(&v);
+                    on_job(time, &[]);
+                    Ok(())
+                }
+                _ => Err(ClusterError::Protocol {
+                    stream: results_key.clone(),
+                    msg: format!(
+                        "update job {index} returned {} bytes for {} parameters",
+                        payload.len(),
+                        r.len()
+                    ),
+                }),
+            }
+        };
+        self.run_batch(&info, b"[]", &extra, &msgs, &mut || Ok(()), &mut accept)?;
+        Ok(out)
+    }
+
+    /// Plays one batch of job messages on the workers: publishes `pool` (bytes) at the
+    /// batch's pool key, the `extra` keys and the jobs; runs `prepare` while the workers
+    /// start; then reads the results until every job has one, handing each accepted
+    /// payload to `accept` (duplicates must be byte-identical, results of another
+    /// batch are dropped, jobs of silent workers requeued, a Redis that lost its data
+    /// given the batch again).
+    #[allow(clippy::type_complexity)]
+    fn run_batch(
+        &mut self,
+        info: &BatchInfo,
+        pool: &[u8],
+        extra: &[(String, Vec<u8>)],
+        msgs: &[Vec<u8>],
+        prepare: &mut dyn FnMut() -> Result<(), ClusterError>,
+        accept: &mut dyn FnMut(usize, &[u8], &crate::eval::JobTime) -> Result<(), ClusterError>,
+    ) -> Result<(), ClusterError> {
+        let n = msgs.len();
         {
             let all: Vec<&[u8]> = msgs.iter().map(|m| m.as_slice()).collect();
             let (run, info, keys) = (self.run.clone(), info.clone(), self.keys.clone());
@@ -472,7 +617,7 @@ impl RedisEvaluator {
                     publish_run(con, &keys, &run)?;
                 }
                 con.xtrim::<_, ()>(&keys.results, StreamMaxlen::Equals(0))?;
-                publish_batch(con, &keys, &info, &batch.pool, &extra, &all)
+                publish_batch(con, &keys, &info, pool, extra, &all)
             })?;
         }
         if !self.pools.iter().any(|g| g[0] == info.pool_key) {
@@ -480,15 +625,10 @@ impl RedisEvaluator {
             keys.extend(extra.iter().map(|(k, _)| k.clone()));
             self.pools.push(keys);
         }
-        // While the workers play, follow the pool here too (one mutation per member),
-        // for the elite's parameters.
-        self.cache
-            .prepare(&batch.pool, batch.sigma)
-            .map_err(EvalError::from)?;
+        prepare()?;
 
         let results_key = self.keys.results.clone();
         let mut results: Vec<Option<(Vec<u8>, String)>> = vec![None; n];
-        let mut sub: Vec<Vec<Episode>> = vec![Vec::new(); n];
         let mut missing = n;
         let mut last_id = "0-0".to_string();
         let mut last_claim = Instant::now();
@@ -513,19 +653,19 @@ impl RedisEvaluator {
                     publish_run(con, &keys, &run)?;
                     let again: Vec<&[u8]> = results
                         .iter()
-                        .zip(&msgs)
+                        .zip(msgs)
                         .filter(|(r, _)| r.is_none())
                         .map(|(_, m)| m.as_slice())
                         .collect();
-                    publish_batch(con, &keys, &info2, &batch.pool, &extra, &again)?;
+                    publish_batch(con, &keys, &info2, pool, extra, &again)?;
                     Ok(true)
                 })?;
             }
             if lost {
                 eprintln!(
                     "master: Redis lost its data; published generation {} ({}) of run {} again: {missing} jobs",
-                    batch.generation,
-                    batch.phase.label(),
+                    info.generation,
+                    info.phase.label(),
                     self.run.run_id
                 );
                 last_id = "0-0".into();
@@ -541,8 +681,8 @@ impl RedisEvaluator {
                     });
                 };
                 if meta.session != self.run.session
-                    || meta.generation != batch.generation
-                    || meta.phase != batch.phase
+                    || meta.generation != info.generation
+                    || meta.phase != info.phase
                     || meta.index >= n
                 {
                     self.stats.stale += 1;
@@ -552,30 +692,14 @@ impl RedisEvaluator {
                     Some((first, _)) if *first == eps => self.stats.duplicates += 1,
                     Some((_, who)) => {
                         return Err(ClusterError::Determinism {
-                            generation: batch.generation,
-                            phase: batch.phase.label(),
+                            generation: info.generation,
+                            phase: info.phase.label(),
                             job: meta.index,
                             first: who.clone(),
                             second: meta.worker,
                         })
                     }
                     None => {
-                        let episodes: Vec<Episode> =
-                            serde_json::from_slice(&eps).map_err(|e| ClusterError::Protocol {
-                                stream: results_key.clone(),
-                                msg: format!("episodes of job {}: {e}", meta.index),
-                            })?;
-                        let want = played[meta.index].episode_seeds.len();
-                        if episodes.len() != want {
-                            return Err(ClusterError::Protocol {
-                                stream: results_key.clone(),
-                                msg: format!(
-                                    "job {} returned {} episodes for {want} seeds",
-                                    meta.index,
-                                    episodes.len(),
-                                ),
-                            });
-                        }
                         // The worker's own clock; a worker that sent none, the receipt.
                         let now = crate::eval::unix_seconds();
                         let (start, end) = if meta.end > 0.0 {
@@ -589,8 +713,7 @@ impl RedisEvaluator {
                             start,
                             end,
                         };
-                        on_job(&time, &episodes);
-                        sub[meta.index] = episodes;
+                        accept(meta.index, &eps, &time)?;
                         results[meta.index] = Some((eps, meta.worker));
                         missing -= 1;
                         self.stats.accepted += 1;
@@ -599,7 +722,7 @@ impl RedisEvaluator {
             }
             if missing > 0 && last_claim.elapsed() >= self.claim_timeout / 4 {
                 last_claim = Instant::now();
-                self.reclaim(&info, &results, &msgs)?;
+                self.reclaim(info, &results, msgs)?;
             }
         }
         self.stats.played += n as u64;
@@ -622,12 +745,7 @@ impl RedisEvaluator {
             let old = self.pools.remove(0);
             self.link.call(|con| con.del::<_, ()>(&old))?;
         }
-        // Each job's episodes back in episode order.
-        let mut out: Vec<Vec<Episode>> = vec![Vec::new(); batch.jobs.len()];
-        for ((i, _), eps) in plan.iter().zip(sub) {
-            out[*i].extend(eps);
-        }
-        Ok(out)
+        Ok(())
     }
 
     /// Requeues the jobs of this batch that a worker has held past the claim timeout

@@ -325,7 +325,14 @@ pub struct JobMsg {
     pub sigma: f32,
     /// Index of the job in its batch.
     pub index: usize,
+    /// The episodes to play; empty for an update job.
     pub job: Job,
+    /// An update job (phase `update`): the parameter range of the batch's
+    /// [`NoiseSum`](crate::eval::NoiseSum) (at [`master::sum_key`]) to compute and send
+    /// back as little-endian f32 bytes in the result's `episodes` field. Absent for a
+    /// play job, so the GA's messages are unchanged.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sum: Option<std::ops::Range<usize>>,
 }
 
 /// Who played a job, and which.

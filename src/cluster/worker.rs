@@ -15,7 +15,7 @@ use super::{
 };
 use crate::config::{Config, EnvConfig};
 use crate::eval::score::{protocol_env, Protocol};
-use crate::eval::{unix_seconds, Episode, Phase, Worker};
+use crate::eval::{unix_seconds, Episode, NoiseSum, Phase, Worker};
 use crate::genome::{BudgetCache, Genome, NoiseTable};
 use crate::nn::{ConvImpl, Layout};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -120,6 +120,8 @@ struct LiveRun {
     /// The pool being played: its key, its members' parameters (the chains', then the
     /// dense ones') and its noise table.
     pool: Mutex<PoolParams>,
+    /// The update batch's sum (an evolution strategy's), with its pool key.
+    sum: Mutex<Option<(String, Arc<NoiseSum>)>>,
 }
 
 /// A pool's key, members and noise table, as a worker holds them.
@@ -387,6 +389,7 @@ fn live_run(info: &RunInfo, shared: &Shared) -> Result<LiveRun, ClusterError> {
         info,
         layout,
         pool: Mutex::new(PoolParams::default()),
+        sum: Mutex::new(None),
     })
 }
 
@@ -801,6 +804,23 @@ fn play_entry(
             v.retain(|k| *k != key);
         }
     };
+    if let Some(range) = msg.sum.clone() {
+        let start = unix_seconds();
+        let Some(values) = sum_range(&run, link, &msg, range)? else {
+            unmark();
+            return link.call(|con| ack(con, stream, id)).map(|()| None);
+        };
+        let meta = result_meta(&msg, consumer, start, unix_seconds());
+        shared.counters.jobs.fetch_add(1, Ordering::Relaxed);
+        unmark();
+        return Ok(Some(Answer {
+            results: run.keys.results.clone(),
+            stream: stream.to_string(),
+            id: id.to_string(),
+            meta,
+            episodes: super::f32_bytes(&values),
+        }));
+    }
     let Some((params, noise)) = pool_params(shared, &run, link, &msg)? else {
         unmark();
         return link.call(|con| ack(con, stream, id)).map(|()| None);
@@ -826,17 +846,7 @@ fn play_entry(
             .1
             .run(&msg.job, &params, noise.as_deref(), msg.sigma)?
     };
-    let end = unix_seconds();
-    let meta = serde_json::to_vec(&ResultMeta {
-        session: msg.session.clone(),
-        generation: msg.generation,
-        phase: msg.phase,
-        index: msg.index,
-        worker: consumer.to_string(),
-        start,
-        end,
-    })
-    .unwrap_or_default();
+    let meta = result_meta(&msg, consumer, start, unix_seconds());
     let c = shared.counters;
     c.jobs.fetch_add(1, Ordering::Relaxed);
     c.frames
@@ -852,6 +862,78 @@ fn play_entry(
         meta,
         episodes: super::encode_episodes(&episodes),
     }))
+}
+
+/// A result's meta field.
+fn result_meta(msg: &JobMsg, consumer: &str, start: f64, end: f64) -> Vec<u8> {
+    serde_json::to_vec(&ResultMeta {
+        session: msg.session.clone(),
+        generation: msg.generation,
+        phase: msg.phase,
+        index: msg.index,
+        worker: consumer.to_string(),
+        start,
+        end,
+    })
+    .unwrap_or_default()
+}
+
+/// An update job's range of its batch's sum (fetched once per batch; the noise table is
+/// the process's, as its play jobs read it); `None` when the sum is gone (its batch is
+/// over).
+fn sum_range(
+    run: &LiveRun,
+    link: &mut Link,
+    msg: &JobMsg,
+    range: std::ops::Range<usize>,
+) -> Result<Option<Vec<f32>>, ClusterError> {
+    let key = super::master::sum_key(&msg.pool_key);
+    let sum = {
+        let mut held = run
+            .sum
+            .lock()
+            .map_err(|_| ClusterError::Redis("a worker thread panicked".into()))?;
+        match held.as_ref() {
+            Some((k, s)) if *k == msg.pool_key => s.clone(),
+            _ => {
+                let got: Option<Result<NoiseSum, String>> = link.call(|con| get_json(con, &key))?;
+                let sum = match got {
+                    None => return Ok(None),
+                    Some(Err(e)) => {
+                        return Err(ClusterError::Protocol {
+                            stream: key,
+                            msg: format!("the update's sum: {e}"),
+                        })
+                    }
+                    Some(Ok(s)) => Arc::new(s),
+                };
+                *held = Some((msg.pool_key.clone(), sum.clone()));
+                sum
+            }
+        }
+    };
+    if range.start > range.end || range.end > sum.n {
+        return Err(ClusterError::Protocol {
+            stream: key,
+            msg: format!(
+                "update job {} asks for parameters {range:?} of a sum over {}",
+                msg.index, sum.n
+            ),
+        });
+    }
+    let table = sum.table();
+    let fits = sum.offsets.len() == sum.weights.len()
+        && sum
+            .offsets
+            .iter()
+            .all(|&o| o.checked_add(sum.n).is_some_and(|e| e <= table.len()));
+    if !fits {
+        return Err(ClusterError::Protocol {
+            stream: key,
+            msg: "the update's sum has slices that do not fit its noise table".into(),
+        });
+    }
+    Ok(Some(sum.compute(&table, range)))
 }
 
 /// The pool's members and noise table for a job, fetched and built once per pool and

@@ -1,6 +1,6 @@
 //! The evaluator on this machine's threads: one [`Worker`] per thread, each taking the
 //! next job from a shared counter; results in job order.
-use super::{unix_seconds, Batch, Episode, EvalError, Evaluator, JobTime, OnJob, Worker};
+use super::{unix_seconds, Batch, Episode, EvalError, Evaluator, JobTime, NoiseSum, OnJob, Worker};
 use crate::config::EnvConfig;
 use crate::genome::{Genome, ParamCache};
 use crate::nn::{IoShape, Layout, NetConfig};
@@ -127,5 +127,25 @@ impl Evaluator for LocalEvaluator {
 
     fn describe(&self) -> String {
         format!("{} threads", self.workers.len())
+    }
+
+    /// The jobs of `sum` on this machine's threads, each job on one thread.
+    fn noise_sum(&mut self, sum: &NoiseSum, on_job: OnJob) -> Result<Vec<f32>, EvalError> {
+        let table = sum.table();
+        let ranges = sum.jobs();
+        let mut threads: Vec<usize> = (0..self.workers.len()).collect();
+        let parts = parallel_map(&mut threads, ranges.len(), |t, i| {
+            let start = unix_seconds();
+            let part = sum.compute(&table, ranges[i].clone());
+            let time = JobTime {
+                job: i,
+                worker: format!("local/{t}"),
+                start,
+                end: unix_seconds(),
+            };
+            on_job(&time, &[]);
+            Ok(part)
+        })?;
+        Ok(parts.concat())
     }
 }

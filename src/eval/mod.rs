@@ -52,6 +52,8 @@ pub enum Phase {
     /// The finished run's final evaluation of its elite (on a cluster: one job per
     /// episode, played under the thesis protocol; locally by `score::evaluate`).
     Final,
+    /// An evolution strategy's update: the ranges of a [`NoiseSum`] (no episodes).
+    Update,
 }
 
 impl Phase {
@@ -60,6 +62,7 @@ impl Phase {
             Phase::Train => "train",
             Phase::Validate => "validate",
             Phase::Final => "final",
+            Phase::Update => "update",
         }
     }
 }
@@ -146,6 +149,59 @@ pub struct NoiseSpec {
     pub len: usize,
 }
 
+/// Parameters per job of a [`NoiseSum`] (16 blocks of the noise kernel): fixed, so a
+/// run's recorded update jobs replay alike at any cluster size (`deepga cluster-plan`),
+/// and small enough to spread over a cluster (124 jobs for the Large net's 4.05 M
+/// parameters, each reading 2500 x 128 KiB of noise for population 5000).
+pub const SUM_JOB: usize = 16 * crate::genome::noise::BLOCK;
+
+/// A weighted sum of noise-table slices over a vector's coordinates, `out[j] = (sum_p
+/// weights[p] * table[offsets[p] + j]) / count` for `j` in `0..n`: the evolution
+/// strategies' gradient estimate (`ga::es::gradient`). An evaluator computes it in jobs
+/// of [`SUM_JOB`] coordinates ([`Evaluator::noise_sum`]): a cluster's workers each read
+/// their ranges of the slices from their own copy of the table, so the master reads
+/// none of it. Every coordinate is summed over the pairs in index order
+/// ([`crate::genome::noise::weighted_sum`]): the same bits however the jobs are played.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct NoiseSum {
+    pub generation: u64,
+    pub noise: NoiseSpec,
+    /// Each pair's slice start in the table.
+    pub offsets: Vec<usize>,
+    /// Each pair's weight.
+    pub weights: Vec<f32>,
+    /// Coordinates of the result (the net's parameters).
+    pub n: usize,
+    /// The divisor (the number of returns the weights came from).
+    pub count: usize,
+}
+
+impl NoiseSum {
+    /// The coordinate ranges of its jobs, in order.
+    pub fn jobs(&self) -> Vec<std::ops::Range<usize>> {
+        (0..self.n.div_ceil(SUM_JOB))
+            .map(|i| i * SUM_JOB..((i + 1) * SUM_JOB).min(self.n))
+            .collect()
+    }
+
+    /// The sum over `range`, on the calling thread.
+    pub fn compute(&self, table: &NoiseTable, range: std::ops::Range<usize>) -> Vec<f32> {
+        crate::genome::noise::weighted_sum(
+            table.data(),
+            &self.offsets,
+            &self.weights,
+            range,
+            self.count,
+            false,
+        )
+    }
+
+    /// Its noise table (made once per process and kept).
+    pub fn table(&self) -> Arc<NoiseTable> {
+        NoiseTable::shared(self.noise.seed, self.noise.len)
+    }
+}
+
 /// What one episode gave.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Episode {
@@ -226,6 +282,25 @@ pub trait Evaluator {
     /// batch of one-episode jobs (a cluster); otherwise the run plays it on this machine.
     fn plays_final(&self) -> bool {
         false
+    }
+    /// The whole of `sum`, job by job ([`NoiseSum::jobs`]; `on_job` is called once per
+    /// job, with no episodes). This default computes the jobs in order on this thread;
+    /// the evaluators spread them over their threads or workers.
+    fn noise_sum(&mut self, sum: &NoiseSum, on_job: OnJob) -> Result<Vec<f32>, EvalError> {
+        let table = sum.table();
+        let mut out = Vec::with_capacity(sum.n);
+        for (i, r) in sum.jobs().into_iter().enumerate() {
+            let start = unix_seconds();
+            out.extend(sum.compute(&table, r));
+            let time = JobTime {
+                job: i,
+                worker: "local/0".into(),
+                start,
+                end: unix_seconds(),
+            };
+            on_job(&time, &[]);
+        }
+        Ok(out)
     }
 }
 

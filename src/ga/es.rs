@@ -21,7 +21,8 @@ use super::log::GenerationLog;
 use super::strategy::Strategy;
 use super::{mean, median, GaError};
 use crate::config::{EpisodeCap, EsConfig, EsOptimizer, SigmaSchedule};
-use crate::eval::{lockstep_chunks, Batch, Dense, Episode, Job, NoiseSpec, Phase};
+use crate::eval::{lockstep_chunks, Batch, Dense, Episode, Job, NoiseSpec, NoiseSum, Phase};
+use crate::genome::noise::weighted_sum;
 use crate::genome::tensors::Tensors;
 use crate::genome::{init_params, param_hash, Genome, NoiseTable, Recipe};
 use crate::nn::Layout;
@@ -31,13 +32,9 @@ use serde::{Deserialize, Serialize};
 use std::cmp::Ordering;
 use std::sync::Arc;
 
-/// Parameters per block of the gradient and the optimiser: the unit of parallel work.
-/// The accumulators of a block (f64) stay in the L1 cache while every pair's slice of
-/// the block streams past. The block size never changes a bit of the result.
-pub const BLOCK: usize = 2048;
-
-/// Pairs the gradient adds per pass over a block's accumulators.
-const GROUP: usize = 16;
+/// Parameters per block of the gradient and the optimiser: the unit of parallel work
+/// (the noise kernel's, [`crate::genome::noise::BLOCK`]).
+pub use crate::genome::noise::BLOCK;
 
 /// Ascending order of returns with NaN below every number; `-0.0` and `0.0` are equal.
 fn ascending(x: f64, y: f64) -> Ordering {
@@ -92,12 +89,9 @@ pub fn pair_weights(ranks: &[f32]) -> Vec<f32> {
 /// `g[j] = (sum_p weights[p] * table[offsets[p] + j]) / count`, where `count` is the
 /// number of returns (2 x pairs, the repo's `returns_n2.size`).
 ///
-/// Exactness: each product `weights[p] * table[..]` is exact in f64 (two f32 factors),
-/// the sum runs over the pairs in index order (pair 0 first) in f64, and the quotient by
-/// `count` is rounded to f32 once. The parameters are cut into blocks of [`BLOCK`] that
-/// rayon computes in parallel; a block's result depends only on its own parameters, so
-/// the bits never depend on the thread count (the compiler vectorises across the
-/// parameters of a block, which keeps each parameter's order over the pairs). The repo
+/// Exactness: [`weighted_sum`] over all `n` parameters, on rayon's pool (the same bits
+/// on any thread count, and for any cut of the parameters into ranges: a cluster's
+/// workers compute ranges of it, [`crate::eval::NoiseSum`]). The repo
 /// sums in f32 through `np.dot` in groups of 500 pairs, in BLAS's order, so its result
 /// differs from this exact-order one by f32 rounding only.
 ///
@@ -109,57 +103,7 @@ pub fn gradient(
     n: usize,
     count: usize,
 ) -> Vec<f32> {
-    assert_eq!(
-        offsets.len(),
-        weights.len(),
-        "gradient: {} offsets for {} pair weights",
-        offsets.len(),
-        weights.len()
-    );
-    for &o in offsets {
-        assert!(
-            o.checked_add(n).is_some_and(|end| end <= table.len()),
-            "gradient: offset {o} + {n} parameters runs past the noise table ({})",
-            table.len()
-        );
-    }
-    let count = count as f64;
-    let mut g = vec![0f32; n];
-    g.par_chunks_mut(BLOCK).enumerate().for_each(|(b, out)| {
-        let j0 = b * BLOCK;
-        let len = out.len();
-        let mut acc = [0f64; BLOCK];
-        let acc = &mut acc[..len];
-        // GROUP pairs per pass over the accumulators: each parameter still adds the pairs
-        // one at a time in index order (the same bits as one pair per pass), with a
-        // GROUP-th of the accumulator traffic and GROUP streams for the prefetcher
-        // (3.5x faster than one pair per pass in `deepga bench --es-only`).
-        let mut pairs = offsets.chunks_exact(GROUP).zip(weights.chunks_exact(GROUP));
-        for (os, ws) in &mut pairs {
-            let src: [&[f32]; GROUP] =
-                std::array::from_fn(|q| &table[os[q] + j0..os[q] + j0 + len]);
-            let w: [f64; GROUP] = std::array::from_fn(|q| f64::from(ws[q]));
-            for (j, a) in acc.iter_mut().enumerate() {
-                let mut s = *a;
-                for q in 0..GROUP {
-                    s += w[q] * f64::from(src[q][j]);
-                }
-                *a = s;
-            }
-        }
-        let rest = offsets.len() - offsets.len() % GROUP;
-        for (&o, &w) in offsets[rest..].iter().zip(&weights[rest..]) {
-            let w = f64::from(w);
-            let src = &table[o + j0..o + j0 + len];
-            for (a, &z) in acc.iter_mut().zip(src) {
-                *a += w * f64::from(z);
-            }
-        }
-        for (y, &a) in out.iter_mut().zip(acc.iter()) {
-            *y = (a / count) as f32;
-        }
-    });
-    g
+    weighted_sum(table, offsets, weights, 0..n, count, true)
 }
 
 /// What an update did, for the log and TensorBoard (norms in f64, summed over the
@@ -527,27 +471,39 @@ pub(super) fn job_returns(results: &[Vec<Episode>]) -> Vec<f64> {
         .collect()
 }
 
-/// One step of `theta` from the pairs' shaped ranks (`shaped`, one per job): the
-/// gradient over the pairs, then the optimiser with L2. Returns the new mean and the
-/// step's figures.
-pub(super) fn step(
+/// The gradient estimate of one step from the pairs' shaped ranks (`shaped`, one per
+/// job), as a sum over the noise table for the evaluator ([`crate::eval::NoiseSum`]): the
+/// pairs' offsets and weights over `n` parameters.
+pub(super) fn update_sum(
     state: &GaState,
     noise: &NoiseTable,
     shaped: &[f32],
+    n: usize,
+) -> NoiseSum {
+    let es = &state.config.es;
+    NoiseSum {
+        generation: state.generation,
+        noise: NoiseSpec {
+            seed: es.noise_seed,
+            len: es.noise_table,
+        },
+        offsets: pair_offsets(state, noise, n),
+        weights: pair_weights(shaped),
+        n,
+        count: shaped.len(),
+    }
+}
+
+/// One step of `theta` with the gradient estimate `grad` (the evaluated
+/// [`update_sum`]): the optimiser with L2. Returns the new mean and the step's figures.
+pub(super) fn apply_update(
+    state: &GaState,
+    grad: &[f32],
     theta: &[f32],
     opt: &mut Optimizer,
 ) -> (Arc<Vec<f32>>, LastUpdate) {
-    let n = theta.len();
-    let offsets = pair_offsets(state, noise, n);
-    let grad = gradient(
-        noise.data(),
-        &offsets,
-        &pair_weights(shaped),
-        n,
-        shaped.len(),
-    );
     let mut next = theta.to_vec();
-    let stats = opt.update(&mut next, &grad, state.config.es.l2coeff);
+    let stats = opt.update(&mut next, grad, state.config.es.l2coeff);
     let last = LastUpdate {
         sigma: current_sigma(state),
         update_norm: stats.update_norm,
@@ -555,6 +511,20 @@ pub(super) fn step(
         ratio: stats.ratio,
     };
     (Arc::new(next), last)
+}
+
+/// A sum told back to a strategy, checked for its length.
+pub(super) fn check_sum(state: &GaState, sum: &[f32], n: usize) -> Result<(), GaError> {
+    if sum.len() != n {
+        return Err(GaError::Sequence {
+            generation: state.generation,
+            msg: format!(
+                "the update's sum has {} numbers for {n} parameters",
+                sum.len()
+            ),
+        });
+    }
+    Ok(())
 }
 
 /// A vector of a checkpoint's sidecar, removed from `tensors` and checked for its length.
@@ -671,6 +641,8 @@ pub struct Es {
     opt: Optimizer,
     noise: Arc<NoiseTable>,
     search: EsSearch,
+    /// The training batch was told: its update's sum is pending.
+    awaiting: Option<(NoiseSum, Trained)>,
     trained: Option<Trained>,
 }
 
@@ -718,6 +690,7 @@ impl Es {
             opt,
             noise,
             search,
+            awaiting: None,
             trained: None,
         })
     }
@@ -761,6 +734,12 @@ impl Strategy for Es {
     }
 
     fn tell(&mut self, results: Vec<Vec<Episode>>) -> Result<Option<GenerationLog>, GaError> {
+        if self.awaiting.is_some() {
+            return Err(GaError::Sequence {
+                generation: self.state.generation,
+                msg: "a batch was told while the update's sum was pending".into(),
+            });
+        }
         let (phase, expected) = match &self.trained {
             None => (Phase::Train, 2 * self.pairs()),
             Some(_) => (Phase::Validate, self.validation_runs().len()),
@@ -778,14 +757,19 @@ impl Strategy for Es {
             let returns = job_returns(&results);
             let episode_frames = results.iter().flatten().map(|e| e.frames).collect();
             let ranks = centered_ranks(&returns);
-            let (theta, last) = step(&self.state, &self.noise, &ranks, &self.theta, &mut self.opt);
-            self.theta = theta;
-            self.trained = Some(Trained {
+            let sum = update_sum(&self.state, &self.noise, &ranks, self.theta.len());
+            let trained = Trained {
                 returns,
                 frames,
                 episode_frames,
-                last,
-            });
+                last: LastUpdate {
+                    sigma: 0.0,
+                    update_norm: 0.0,
+                    param_norm: 0.0,
+                    ratio: 0.0,
+                },
+            };
+            self.awaiting = Some((sum, trained));
             return Ok(None);
         };
         let g = self.state.generation;
@@ -815,6 +799,26 @@ impl Strategy for Es {
         Ok(Some(log))
     }
 
+    fn pending_sum(&self) -> Option<NoiseSum> {
+        self.awaiting.as_ref().map(|(sum, _)| sum.clone())
+    }
+
+    fn tell_sum(&mut self, sum: Vec<f32>) -> Result<Option<GenerationLog>, GaError> {
+        if self.awaiting.is_none() {
+            return Err(GaError::Sequence {
+                generation: self.state.generation,
+                msg: "a sum was told, and none was pending".into(),
+            });
+        }
+        check_sum(&self.state, &sum, self.theta.len())?;
+        let (_, mut trained) = self.awaiting.take().expect("checked above");
+        let (theta, last) = apply_update(&self.state, &sum, &self.theta, &mut self.opt);
+        self.theta = theta;
+        trained.last = last;
+        self.trained = Some(trained);
+        Ok(None)
+    }
+
     fn state(&self) -> &GaState {
         &self.state
     }
@@ -824,7 +828,7 @@ impl Strategy for Es {
     }
 
     fn finished(&self) -> bool {
-        self.trained.is_none() && self.state.finished()
+        self.trained.is_none() && self.awaiting.is_none() && self.state.finished()
     }
 
     fn elite_params(&self) -> Option<Arc<Vec<f32>>> {
@@ -860,29 +864,6 @@ mod tests {
         let g = gradient(&table, &[0, 5], &[1.0, -0.5], 3, 4);
         // (1*[0,1,2] - 0.5*[5,6,7]) / 4
         assert_eq!(g, vec![-0.625, -0.5, -0.375]);
-    }
-
-    #[test]
-    fn grouped_pairs_give_the_bits_of_one_pair_at_a_time() {
-        let table: Vec<f32> = (0..50_000)
-            .map(|i| ((i * 7919) % 1000) as f32 / 333.0 - 1.5)
-            .collect();
-        let pairs = 2 * GROUP + 5;
-        let n = BLOCK + 77;
-        let offsets: Vec<usize> = (0..pairs).map(|p| p * 1013 % 40_000).collect();
-        let weights: Vec<f32> = (0..pairs).map(|p| (p as f32 - 9.5) / 21.0).collect();
-        let g = gradient(&table, &offsets, &weights, n, 2 * pairs);
-        for j in (0..n).step_by(97) {
-            let mut a = 0f64;
-            for p in 0..pairs {
-                a += f64::from(weights[p]) * f64::from(table[offsets[p] + j]);
-            }
-            assert_eq!(
-                g[j].to_bits(),
-                ((a / (2 * pairs) as f64) as f32).to_bits(),
-                "{j}"
-            );
-        }
     }
 
     #[test]

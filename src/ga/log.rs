@@ -22,8 +22,9 @@ pub const ERROR_FILE: &str = "error.txt";
 /// One row per job of every batch, local or cluster ([`JOBS_COLUMNS`]): when and by
 /// whom it was played (`deepga cluster-plan` replays these).
 pub const JOBS_CSV: &str = "jobs.csv";
-/// The columns of [`JOBS_CSV`]: phase `train`, `validate` or `final`; `job` the job's
-/// index in its batch as played (after any split); `frames` the frames of its episodes;
+/// The columns of [`JOBS_CSV`]: phase `train`, `validate`, `final` or `update` (an
+/// evolution strategy's sum over the noise table, one row per block of parameters, no
+/// episodes); `job` the job's index in its batch as played (after any split); `frames` the frames of its episodes;
 /// `start` and `end` Unix seconds with 6 decimals on the player's clock.
 pub const JOBS_COLUMNS: [&str; 8] = [
     "generation",

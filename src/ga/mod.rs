@@ -52,6 +52,8 @@ pub enum GaError {
     NoEpisodes(u64),
     #[error("{0}")]
     Config(String),
+    #[error("generation {generation}: {msg} (a driver must hand a strategy's `pending_sum` back through `tell_sum` before it asks again)")]
+    Sequence { generation: u64, msg: String },
     #[error("the checkpoint's state for {algorithm} is malformed ({msg}): restore it from a backup or start a new run")]
     State {
         algorithm: &'static str,

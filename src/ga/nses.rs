@@ -23,16 +23,16 @@
 //! every elite.
 use super::checkpoint::GaState;
 use super::es::{
-    centered_ranks, check_table, dense_batch, dense_elite, es_scalars, eval_jobs, initial_cap,
-    job_returns, log_row, mean_tensors, mirrored_jobs, next_cap, pair_offsets, resume_optimizer,
-    step, take_vector, LastUpdate, Optimizer, THETA,
+    apply_update, centered_ranks, check_sum, check_table, dense_batch, dense_elite, es_scalars,
+    eval_jobs, initial_cap, job_returns, log_row, mean_tensors, mirrored_jobs, next_cap,
+    pair_offsets, resume_optimizer, take_vector, update_sum, LastUpdate, Optimizer, THETA,
 };
 use super::log::GenerationLog;
 use super::novelty::{combine, mean_bc, select_meta, AdaptiveWeight, Archive};
 use super::strategy::Strategy;
 use super::{mean, GaError};
 use crate::config::Algorithm;
-use crate::eval::{lockstep_chunks, Batch, Dense, Episode, Job, Phase};
+use crate::eval::{lockstep_chunks, Batch, Dense, Episode, Job, NoiseSum, Phase};
 use crate::genome::tensors::Tensors;
 use crate::genome::{init_params, NoiseTable};
 use crate::nn::Layout;
@@ -80,6 +80,14 @@ pub struct NsSearch {
 enum Pending {
     /// The bootstrap batch was told (generation 0 only; its frames are `boot_frames`).
     Bootstrapped,
+    /// The training batch was told: the selected member's update sum is pending.
+    Summing {
+        sum: NoiseSum,
+        returns: Vec<f64>,
+        frames: u64,
+        episode_frames: Vec<u64>,
+        novelty_mean: f64,
+    },
     /// The training batch was told and the member updated.
     Trained {
         returns: Vec<f64>,
@@ -277,6 +285,12 @@ impl Strategy for NsEs {
     }
 
     fn tell(&mut self, results: Vec<Vec<Episode>>) -> Result<Option<GenerationLog>, GaError> {
+        if matches!(self.pending, Some(Pending::Summing { .. })) {
+            return Err(GaError::Sequence {
+                generation: self.state.generation,
+                msg: "a batch was told while the update's sum was pending".into(),
+            });
+        }
         let runs = self.runs();
         let boot = self.search.members.is_empty();
         let trained = matches!(self.pending, Some(Pending::Trained { .. }));
@@ -334,20 +348,12 @@ impl Strategy for NsEs {
                     combine(&centered_ranks(&returns), &rn, w)
                 }
             };
-            let sel = self.search.selected;
-            let (theta, last) = step(
-                &self.state,
-                &self.noise,
-                &shaped,
-                &self.thetas[sel],
-                &mut self.opts[sel],
-            );
-            self.thetas[sel] = theta;
-            self.pending = Some(Pending::Trained {
+            let n = self.thetas[self.search.selected].len();
+            self.pending = Some(Pending::Summing {
+                sum: update_sum(&self.state, &self.noise, &shaped, n),
                 returns,
                 frames,
                 episode_frames: results.iter().flatten().map(|e| e.frames).collect(),
-                last,
                 novelty_mean: mean(&novelty),
             });
             return Ok(None);
@@ -408,6 +414,44 @@ impl Strategy for NsEs {
         let log = log_row(g, s.frames, &elite, &returns);
         s.elite = Some(elite);
         Ok(Some(log))
+    }
+
+    fn pending_sum(&self) -> Option<NoiseSum> {
+        match &self.pending {
+            Some(Pending::Summing { sum, .. }) => Some(sum.clone()),
+            _ => None,
+        }
+    }
+
+    fn tell_sum(&mut self, sum: Vec<f32>) -> Result<Option<GenerationLog>, GaError> {
+        let sel = self.search.selected;
+        if !matches!(self.pending, Some(Pending::Summing { .. })) {
+            return Err(GaError::Sequence {
+                generation: self.state.generation,
+                msg: "a sum was told, and none was pending".into(),
+            });
+        }
+        check_sum(&self.state, &sum, self.thetas[sel].len())?;
+        let Some(Pending::Summing {
+            returns,
+            frames,
+            episode_frames,
+            novelty_mean,
+            ..
+        }) = self.pending.take()
+        else {
+            unreachable!("checked above: a sum is pending");
+        };
+        let (theta, last) = apply_update(&self.state, &sum, &self.thetas[sel], &mut self.opts[sel]);
+        self.thetas[sel] = theta;
+        self.pending = Some(Pending::Trained {
+            returns,
+            frames,
+            episode_frames,
+            last,
+            novelty_mean,
+        });
+        Ok(None)
     }
 
     fn state(&self) -> &GaState {

@@ -720,6 +720,36 @@ pub fn run_loop(
             if let Some(log) = ga.tell(results)? {
                 break log;
             }
+            // The evolution strategies' update: its sum over the noise table on the
+            // evaluator (a cluster's workers), then the optimiser here. Its jobs go to
+            // `jobs.csv` as phase `update` (no episodes), for `deepga cluster-plan`.
+            if let Some(sum) = ga.pending_sum() {
+                let jobs = sum.jobs().len();
+                let bar = multi.insert_after(
+                    &budget,
+                    ProgressBar::new(jobs as u64).with_prefix(tag.clone()),
+                );
+                bar.set_style(style(&format!(
+                    "  {{prefix}}gen {:>4} update   [{{bar:30}}] {{pos}}/{{len}} blocks {{elapsed}}",
+                    sum.generation
+                )));
+                let rows = Mutex::new(String::new());
+                let on_job = |time: &JobTime, episodes: &[Episode]| {
+                    bar.inc(1);
+                    if let Ok(mut r) = rows.lock() {
+                        r.push_str(&job_row(sum.generation, Phase::Update, time, episodes));
+                    }
+                };
+                let phase_start = std::time::Instant::now();
+                let values = eval.noise_sum(&sum, &on_job)?;
+                let told = ga.tell_sum(values)?;
+                phases.push((Phase::Update.label(), phase_start.elapsed().as_secs_f64()));
+                jobs_log.append(rows.into_inner().unwrap_or_default());
+                bar.finish_and_clear();
+                if let Some(log) = told {
+                    break log;
+                }
+            }
         };
         let wall = start.elapsed().as_secs_f64();
         let log = GenerationLog {

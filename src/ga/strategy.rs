@@ -4,7 +4,10 @@
 //! know none of them by name; [`strategy`] is the one place that maps
 //! `ga.algorithm` to a type, so a new algorithm is one file and one line there.
 //!
-//! A generation is one or more batches (`ask`, evaluate, `tell`); `tell` returns the
+//! A generation is one or more batches (`ask`, evaluate, `tell`), and for the evolution
+//! strategies a sum over the noise table (`pending_sum`, the evaluator's
+//! [`noise_sum`](crate::eval::Evaluator::noise_sum), `tell_sum`), which a cluster's
+//! workers compute so that the master reads no noise; `tell` or `tell_sum` returns the
 //! generation's log row once it is finished, after which [`Strategy::state`] is what the
 //! checkpoint holds: the common fields of [`GaState`] (generation, frames, elite), the
 //! strategy's small state as JSON (`search`) and its vectors ([`Strategy::tensors`]),
@@ -16,7 +19,7 @@ use super::nses::NsEs;
 use super::warm::{self, Start};
 use super::{Ga, GaError};
 use crate::config::Algorithm;
-use crate::eval::{Batch, Episode};
+use crate::eval::{Batch, Episode, NoiseSum};
 use crate::genome::tensors::Tensors;
 use crate::nn::Layout;
 use std::sync::Arc;
@@ -30,6 +33,24 @@ pub trait Strategy: Send {
     /// measures them). A result list of the wrong length is refused and leaves the
     /// state unchanged.
     fn tell(&mut self, results: Vec<Vec<Episode>>) -> Result<Option<GenerationLog>, GaError>;
+    /// A sum the strategy needs before it can go on (the evolution strategies' gradient
+    /// estimate, after the training batch was told); the driver computes it with the
+    /// evaluator's [`noise_sum`](crate::eval::Evaluator::noise_sum) and hands it to
+    /// [`Strategy::tell_sum`] before the next `ask`. `None` (the default): none.
+    fn pending_sum(&self) -> Option<NoiseSum> {
+        None
+    }
+    /// The result of [`Strategy::pending_sum`]; `Some(row)` once a generation is
+    /// finished. A sum of the wrong length, or one nobody asked for, is refused.
+    fn tell_sum(&mut self, sum: Vec<f32>) -> Result<Option<GenerationLog>, GaError> {
+        Err(GaError::Sequence {
+            generation: self.state().generation,
+            msg: format!(
+                "a sum of {} numbers was told, and none was pending",
+                sum.len()
+            ),
+        })
+    }
     /// The state after the last finished generation (what the checkpoint holds).
     fn state(&self) -> &GaState;
     /// Adds wall-clock seconds to the state (informational).

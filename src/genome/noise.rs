@@ -128,6 +128,95 @@ pub fn perturb(base: &[f32], noise: &[f32], sigma: f32, out: &mut [f32]) {
     }
 }
 
+/// Parameters per block of [`weighted_sum`]: its accumulators (f64) stay in the L1 cache
+/// while every pair's slice of the block streams past. The block size never changes a
+/// bit of the result.
+pub const BLOCK: usize = 2048;
+
+/// Pairs [`weighted_sum`] adds per pass over a block's accumulators.
+const GROUP: usize = 16;
+
+/// `out[j - range.start] = (sum_p weights[p] * table[offsets[p] + j]) / count` for each
+/// `j` of `range`: a weighted sum of table slices, the evolution strategies' gradient
+/// estimate over some of the parameters (`ga::es::gradient` is the whole range).
+///
+/// Exactness: each product `weights[p] * table[..]` is exact in f64 (two f32 factors),
+/// the sum runs over the pairs in index order (pair 0 first) in f64, and the quotient by
+/// `count` is rounded to f32 once. Each parameter's value depends on nothing but its own
+/// column of the slices, so any cut of the parameters into ranges (threads, cluster
+/// workers) gives the same bits. `parallel` splits the range into [`BLOCK`]s on rayon's
+/// pool; otherwise the blocks run on the calling thread.
+///
+/// Panics when `weights` and `offsets` differ in length or a slice runs past the table.
+pub fn weighted_sum(
+    table: &[f32],
+    offsets: &[usize],
+    weights: &[f32],
+    range: std::ops::Range<usize>,
+    count: usize,
+    parallel: bool,
+) -> Vec<f32> {
+    assert_eq!(
+        offsets.len(),
+        weights.len(),
+        "weighted_sum: {} offsets for {} pair weights",
+        offsets.len(),
+        weights.len()
+    );
+    for &o in offsets {
+        assert!(
+            o.checked_add(range.end)
+                .is_some_and(|end| end <= table.len()),
+            "weighted_sum: offset {o} + {} parameters runs past the noise table ({})",
+            range.end,
+            table.len()
+        );
+    }
+    let count = count as f64;
+    let j0 = range.start;
+    let mut out = vec![0f32; range.len()];
+    let block = |(b, out): (usize, &mut [f32])| {
+        let start = j0 + b * BLOCK;
+        let len = out.len();
+        let mut acc = [0f64; BLOCK];
+        let acc = &mut acc[..len];
+        // GROUP pairs per pass over the accumulators: each parameter still adds the pairs
+        // one at a time in index order (the same bits as one pair per pass), with a
+        // GROUP-th of the accumulator traffic and GROUP streams for the prefetcher
+        // (3.5x faster than one pair per pass in `deepga bench --es-only`).
+        let mut pairs = offsets.chunks_exact(GROUP).zip(weights.chunks_exact(GROUP));
+        for (os, ws) in &mut pairs {
+            let src: [&[f32]; GROUP] =
+                std::array::from_fn(|q| &table[os[q] + start..os[q] + start + len]);
+            let w: [f64; GROUP] = std::array::from_fn(|q| f64::from(ws[q]));
+            for (j, a) in acc.iter_mut().enumerate() {
+                let mut s = *a;
+                for q in 0..GROUP {
+                    s += w[q] * f64::from(src[q][j]);
+                }
+                *a = s;
+            }
+        }
+        let rest = offsets.len() - offsets.len() % GROUP;
+        for (&o, &w) in offsets[rest..].iter().zip(&weights[rest..]) {
+            let w = f64::from(w);
+            let src = &table[o + start..o + start + len];
+            for (a, &z) in acc.iter_mut().zip(src) {
+                *a += w * f64::from(z);
+            }
+        }
+        for (y, &a) in out.iter_mut().zip(acc.iter()) {
+            *y = (a / count) as f32;
+        }
+    };
+    if parallel {
+        out.par_chunks_mut(BLOCK).enumerate().for_each(block);
+    } else {
+        out.chunks_mut(BLOCK).enumerate().for_each(block);
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -158,6 +247,43 @@ mod tests {
             "{mean} {var}"
         );
         assert_ne!(NoiseTable::new(6, 100).data, a.data[..100]);
+    }
+
+    #[test]
+    fn a_weighted_sum_is_the_same_bits_over_any_cut_of_its_range() {
+        let table: Vec<f32> = (0..60_000)
+            .map(|i| ((i * 7919) % 1000) as f32 / 333.0 - 1.5)
+            .collect();
+        let pairs = 2 * GROUP + 5;
+        let n = 2 * BLOCK + 77;
+        let offsets: Vec<usize> = (0..pairs).map(|p| p * 1013 % 40_000).collect();
+        let weights: Vec<f32> = (0..pairs).map(|p| (p as f32 - 9.5) / 21.0).collect();
+        let whole = weighted_sum(&table, &offsets, &weights, 0..n, 2 * pairs, true);
+        // One pair at a time, in index order, in f64: the definition.
+        for j in (0..n).step_by(97) {
+            let mut a = 0f64;
+            for p in 0..pairs {
+                a += f64::from(weights[p]) * f64::from(table[offsets[p] + j]);
+            }
+            assert_eq!(
+                whole[j].to_bits(),
+                ((a / (2 * pairs) as f64) as f32).to_bits()
+            );
+        }
+        // Cuts that do not fall on block boundaries, on one thread.
+        let mut cut = Vec::new();
+        for r in [0..5, 5..BLOCK + 3, BLOCK + 3..n] {
+            cut.extend(weighted_sum(
+                &table,
+                &offsets,
+                &weights,
+                r,
+                2 * pairs,
+                false,
+            ));
+        }
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&cut), bits(&whole));
     }
 
     #[test]

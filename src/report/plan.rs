@@ -345,6 +345,10 @@ pub struct Generation {
     pub train: Vec<Job>,
     /// Empty when the generation validated nothing.
     pub validate: Vec<Job>,
+    /// An evolution strategy's update, summed on the workers between the train and the
+    /// validate batch (phase `update`, one job per block of parameters); empty for the
+    /// GA and for recordings made before deepga distributed it.
+    pub update: Vec<Job>,
 }
 
 /// One run folder's recording.
@@ -378,7 +382,12 @@ pub const DEFAULT_MASTER_GBPS: f64 = 26.1;
 /// f32s) while the workers wait. [`simulate`] adds it to the end of each generation.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct MasterUpdate {
-    /// Bytes of noise one update reads.
+    /// Whether the recording's update was summed on the workers (its `update` jobs are
+    /// replayed like a batch, and the master only runs the optimiser: `bytes` is then
+    /// Adam's traffic, 7 x 4 bytes per parameter); otherwise the master reads the noise.
+    pub on_workers: bool,
+    /// Bytes the master reads and writes per update: the noise slices, or with
+    /// `on_workers` only the optimiser's vectors.
     pub bytes: u64,
     /// The master's read bandwidth, GB/s.
     pub gbps: f64,
@@ -386,10 +395,10 @@ pub struct MasterUpdate {
     pub seconds: f64,
 }
 
-/// The bytes of noise one master update of a run folder's algorithm reads (its
-/// `config.toml`: `ga.algorithm`, `ga.population`, `[net]` for an Atari run's parameter
-/// count); `None` for the seed-chain algorithms (GA, random search, GA-NS).
-pub fn load_update_bytes(dir: &Path) -> Result<Option<u64>, ReportError> {
+/// The mirrored pairs and parameters of a run folder's ES update (its `config.toml`:
+/// `ga.algorithm`, `ga.population`, `[net]` for an Atari run's parameter count); `None`
+/// for the seed-chain algorithms (GA, random search, GA-NS).
+pub fn load_update_shape(dir: &Path) -> Result<Option<(u64, u64)>, ReportError> {
     let (path, config) = read_config(dir)?;
     let ga = config.get("ga");
     let algorithm: crate::config::Algorithm = match ga.and_then(|g| g.get("algorithm")) {
@@ -413,7 +422,26 @@ pub fn load_update_bytes(dir: &Path) -> Result<Option<u64>, ReportError> {
         .try_into()
         .map_err(|e: toml::de::Error| parse_err(&path, format!("[net]: {}", e.message())))?;
     let params = crate::nn::layout(&net, ATARI_IO).total() as u64;
-    Ok(Some(population / 2 * params * 4))
+    Ok(Some((population / 2, params)))
+}
+
+/// The master's update of a recorded ES run at `gbps`: with update jobs in the
+/// recording ([`Generation::update`]) only Adam's pass over theta, the sum, m and v
+/// (read 4, write 3 vectors of f32); otherwise the whole noise read, `pairs x params`
+/// f32s.
+pub fn master_update(run: &RecordedRun, pairs: u64, params: u64, gbps: f64) -> MasterUpdate {
+    let on_workers = run.generations.iter().any(|g| !g.update.is_empty());
+    let bytes = if on_workers {
+        7 * 4 * params
+    } else {
+        pairs * params * 4
+    };
+    MasterUpdate {
+        on_workers,
+        bytes,
+        gbps,
+        seconds: bytes as f64 / (gbps * 1e9),
+    }
 }
 
 fn parse_err(path: &Path, msg: impl Into<String>) -> ReportError {
@@ -506,7 +534,7 @@ fn read_frames_per_generation(path: &Path) -> Result<f64, ReportError> {
     Ok(last as f64 / rows as f64)
 }
 
-type Batches = BTreeMap<u64, [BTreeMap<usize, Job>; 2]>;
+type Batches = BTreeMap<u64, [BTreeMap<usize, Job>; 3]>;
 
 /// Parses `jobs.csv` into generations (train and validate batches in job order) and the
 /// final evaluation's jobs. Every row must be well formed, every job listed once, and
@@ -559,8 +587,9 @@ pub fn parse_jobs(path: &Path, text: &str) -> Result<(Vec<Generation>, Vec<Job>)
         let slot = match f[1] {
             "train" => &mut batches.entry(generation).or_default()[0],
             "validate" => &mut batches.entry(generation).or_default()[1],
+            "update" => &mut batches.entry(generation).or_default()[2],
             "final" => &mut finals,
-            p => return Err(bad("phase (expected train, validate or final)", p)),
+            p => return Err(bad("phase (expected train, validate, update or final)", p)),
         };
         if slot.insert(job, rec).is_some() {
             return Err(parse_err(
@@ -581,7 +610,7 @@ pub fn parse_jobs(path: &Path, text: &str) -> Result<(Vec<Generation>, Vec<Job>)
         Ok(m.into_values().collect())
     };
     let mut gens = Vec::new();
-    for (g, [train, validate]) in batches {
+    for (g, [train, validate, update]) in batches {
         if train.is_empty() {
             return Err(parse_err(
                 path,
@@ -592,6 +621,7 @@ pub fn parse_jobs(path: &Path, text: &str) -> Result<(Vec<Generation>, Vec<Job>)
             generation: g,
             train: in_order(train, format!("generation {g}'s train batch"))?,
             validate: in_order(validate, format!("generation {g}'s validate batch"))?,
+            update: in_order(update, format!("generation {g}'s update"))?,
         });
     }
     if gens.is_empty() {
@@ -691,7 +721,7 @@ struct Slot<'a> {
     run: &'a RecordedRun,
     /// Index into `run.generations` of the current generation.
     gen: usize,
-    /// 0 train, 1 validate.
+    /// 0 train, 1 validate, 2 update (between the two).
     phase: usize,
     next: usize,
     /// When the current batch is (or was) released.
@@ -708,10 +738,10 @@ struct Slot<'a> {
 impl Slot<'_> {
     fn jobs(&self) -> &[Job] {
         let g = &self.run.generations[self.gen];
-        if self.phase == 0 {
-            &g.train
-        } else {
-            &g.validate
+        match self.phase {
+            0 => &g.train,
+            1 => &g.validate,
+            _ => &g.update,
         }
     }
 
@@ -729,17 +759,38 @@ impl Slot<'_> {
             let end = self.max_end;
             barriers.push((self.phase, end));
             self.waits_on = self.phase;
-            let end = if self.phase == 0 && !self.run.generations[self.gen].validate.is_empty() {
-                self.phase = 1;
-                end
-            } else {
-                // The master's update (the ES family) before the next generation's jobs.
-                let end = end + self.run.master_seconds;
-                self.finished.push((self.gen_start, end));
-                self.gen_start = end;
-                self.gen = (self.gen + 1) % self.run.generations.len();
-                self.phase = 0;
-                end
+            let g = &self.run.generations[self.gen];
+            // train -> update (the ES family, recorded) -> validate -> the next generation.
+            let next = match self.phase {
+                0 if !g.update.is_empty() => Some(2),
+                0 | 2 if !g.validate.is_empty() => Some(1),
+                _ => None,
+            };
+            let end = match next {
+                // The master's optimiser step after the update's sum.
+                Some(p) => {
+                    let end = if self.phase == 2 {
+                        end + self.run.master_seconds
+                    } else {
+                        end
+                    };
+                    self.phase = p;
+                    end
+                }
+                None => {
+                    // The master's update (the ES family) before the next generation's
+                    // jobs, when the recording has no update jobs.
+                    let end = if g.update.is_empty() {
+                        end + self.run.master_seconds
+                    } else {
+                        end
+                    };
+                    self.finished.push((self.gen_start, end));
+                    self.gen_start = end;
+                    self.gen = (self.gen + 1) % self.run.generations.len();
+                    self.phase = 0;
+                    end
+                }
             };
             self.next = 0;
             self.release = end;
@@ -834,11 +885,11 @@ pub fn simulate(
             }
         })
         .sum();
-    let mut idle_s = [0.0f64; 2];
+    let mut idle_s = [0.0f64; 3];
     for &(a, b, p) in &idle {
         idle_s[p] += overlap(a, b);
     }
-    let mut count = [0usize; 2];
+    let mut count = [0usize; 3];
     for &(p, at) in &barriers {
         if at > t0 && at <= t1 {
             count[p] += 1;
@@ -857,7 +908,7 @@ pub fn simulate(
         concurrent: k,
         busy: if denom > 0.0 { busy_s / denom } else { 0.0 },
         idle: if denom > 0.0 {
-            (idle_s[0] + idle_s[1]) / denom
+            (idle_s[0] + idle_s[1] + idle_s[2]) / denom
         } else {
             0.0
         },
@@ -909,6 +960,28 @@ pub struct PlanRow {
     pub run_seconds: f64,
     /// The study: its runs in waves of K (the last wave with the runs left).
     pub study_seconds: f64,
+    /// The ES family's update per generation: the recorded update jobs on the run's
+    /// share of the threads (W / K), plus the master's part ([`MasterUpdate`]); 0 for
+    /// the seed-chain algorithms.
+    pub update_seconds: f64,
+}
+
+/// [`PlanRow::update_seconds`]: the mean over the runs and their recorded generations
+/// of the update's makespan on `share` threads, plus the master's seconds.
+fn update_seconds(runs: &[RecordedRun], share: usize) -> f64 {
+    let per_run: Vec<f64> = runs
+        .iter()
+        .map(|r| {
+            let g = r.generations.len().max(1) as f64;
+            r.generations
+                .iter()
+                .map(|g| makespan(&g.update, share))
+                .sum::<f64>()
+                / g
+                + r.master_seconds
+        })
+        .collect();
+    per_run.iter().sum::<f64>() / per_run.len().max(1) as f64
 }
 
 /// The whole plan: inputs and rows.
@@ -991,6 +1064,7 @@ pub fn cluster_plan(
             frames_per_core_second: s.frames_per_core_second,
             run_seconds: run,
             study_seconds: study,
+            update_seconds: update_seconds(runs, (w / k).max(1)),
         });
     }
     ClusterPlan {
@@ -1055,9 +1129,14 @@ pub fn render_text(plan: &ClusterPlan) -> String {
         "one run",
         "study",
     ];
-    let mut rows: Vec<Vec<String>> = vec![head.iter().map(|s| s.to_string()).collect()];
+    let es = plan.master_update.is_some();
+    let mut head: Vec<String> = head.iter().map(|s| s.to_string()).collect();
+    if es {
+        head.push("update (of generation)".into());
+    }
+    let mut rows: Vec<Vec<String>> = vec![head.clone()];
     for r in &plan.rows {
-        rows.push(vec![
+        let mut row = vec![
             r.workers.to_string(),
             format!("{}{}", r.concurrent, if r.picked { "*" } else { "" }),
             format!("{:.1} %", 100.0 * r.busy),
@@ -1067,7 +1146,15 @@ pub fn render_text(plan: &ClusterPlan) -> String {
             format!("{:.0}", r.frames_per_core_second),
             human_seconds(r.run_seconds),
             human_seconds(r.study_seconds),
-        ]);
+        ];
+        if es {
+            row.push(format!(
+                "{:.2} s ({:.1} %)",
+                r.update_seconds,
+                100.0 * r.update_seconds / r.generation_seconds.max(1e-12)
+            ));
+        }
+        rows.push(row);
     }
     let widths: Vec<usize> = (0..head.len())
         .map(|c| rows.iter().map(|r| r[c].len()).max().unwrap_or(0))
@@ -1089,13 +1176,23 @@ pub fn render_text(plan: &ClusterPlan) -> String {
         out.push_str(&render_node(plan, nb));
     }
     if let Some(m) = &plan.master_update {
-        let _ = writeln!(
-            out,
-            "master update (evolution strategies): {:.1} GB of noise per generation at {} GB/s = {:.2} s, added to every generation while the workers wait (--master-bandwidth)",
-            m.bytes as f64 / 1e9,
-            m.gbps,
-            m.seconds
-        );
+        if m.on_workers {
+            let _ = writeln!(
+                out,
+                "update (evolution strategies): its sum over the noise table replayed from the recorded update jobs on each run's share of the threads; the master's Adam pass, {:.1} MB at {} GB/s = {:.3} s, added after it (--master-bandwidth)",
+                m.bytes as f64 / 1e6,
+                m.gbps,
+                m.seconds
+            );
+        } else {
+            let _ = writeln!(
+                out,
+                "master update (evolution strategies): {:.1} GB of noise per generation at {} GB/s = {:.2} s, added to every generation while the workers wait (--master-bandwidth; recorded before deepga summed the update on the workers)",
+                m.bytes as f64 / 1e9,
+                m.gbps,
+                m.seconds
+            );
+        }
     }
     for r in rows {
         let cells: Vec<String> = r
@@ -1307,6 +1404,7 @@ mod tests {
                     generation: g as u64,
                     train: t.into_iter().map(|s| Job::new(s, 100)).collect(),
                     validate: v.into_iter().map(|s| Job::new(s, 100)).collect(),
+                    update: Vec::new(),
                 })
                 .collect(),
             final_jobs: Vec::new(),
@@ -1334,6 +1432,27 @@ mod tests {
             }
             assert!(b.busy < a.busy, "W {w} K {k}");
         }
+    }
+
+    #[test]
+    fn an_update_on_the_workers_is_a_barrier_between_train_and_validate() {
+        // Train [2, 2] on 2 threads (2 s), update jobs [1, 1, 1, 1] (2 s on 2 threads,
+        // 1 s on 4), Adam 0.5 s on the master, validate [1] (1 s).
+        let mut r = run(vec![(vec![2.0, 2.0], vec![1.0])], 100.0);
+        r.generations[0].update = vec![Job::of(1.0, 0, 0); 4];
+        r.master_seconds = 0.5;
+        let two = simulate(std::slice::from_ref(&r), 2, 1, S);
+        assert!((two.generation_seconds[0] - 5.5).abs() < 1e-9, "{two:?}");
+        let four = simulate(std::slice::from_ref(&r), 4, 1, S);
+        assert!((four.generation_seconds[0] - 4.5).abs() < 1e-9, "{four:?}");
+        assert!((update_seconds(std::slice::from_ref(&r), 2) - 2.5).abs() < 1e-9);
+        assert!((update_seconds(std::slice::from_ref(&r), 4) - 1.5).abs() < 1e-9);
+        // The master's seconds come once per generation, after the update's sum.
+        let m = master_update(&r, 2500, 1000, 1.0);
+        assert!(m.on_workers && m.bytes == 28_000, "{m:?}");
+        r.generations[0].update.clear();
+        let m = master_update(&r, 2500, 1000, 1.0);
+        assert!(!m.on_workers && m.bytes == 10_000_000, "{m:?}");
     }
 
     const S: PlanOptions = PlanOptions { generations: 6 };
