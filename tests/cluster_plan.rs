@@ -503,6 +503,52 @@ fn an_evolution_strategys_master_update_is_added_to_each_generation() {
     let (ok, _, err) = deepga(&["cluster-plan", &r, "--master-bandwidth", "0", "--out", &out]);
     assert!(!ok && err.contains("--master-bandwidth 0"), "{err}");
     assert_eq!(err.trim().lines().count(), 1, "{err}");
+    // Recorded with the update on the workers: 124 update jobs of 0.025 s a generation
+    // (the Large net's 4,052,658 parameters in jobs of 32,768). They replay between the
+    // train batch and the next generation: 31 waves on 4 threads = 0.775 s, and the
+    // master adds only Adam's pass, 7 x 4 bytes x 4,052,658 = 113.5 MB at 26.1 GB/s =
+    // 0.004 s; on 720 threads one wave, 0.025 s.
+    let mut jobs = std::fs::read_to_string(run.join("jobs.csv")).unwrap();
+    for g in 0..2 {
+        let t = 1_700_000_000.0 + 10.0 * g as f64 + 1.2;
+        for j in 0..124 {
+            jobs.push_str(&format!(
+                "{g},update,{j},0,0,w{},{t:.6},{:.6}\n",
+                j % 4,
+                t + 0.025
+            ));
+        }
+    }
+    std::fs::write(run.join("jobs.csv"), jobs).unwrap();
+    let text = plan("d", &[]);
+    assert!(
+        text.contains("recorded update jobs") && text.contains("113.5 MB at 26.1 GB/s = 0.004 s"),
+        "{text}"
+    );
+    let on_workers = row(&text, "4");
+    assert!(
+        (on_workers - (1.2 + 0.775 + 0.004)).abs() < 0.002,
+        "{on_workers}\n{text}"
+    );
+    let out = d.join("e").display().to_string();
+    let (ok, text, err) = deepga(&[
+        "cluster-plan",
+        &r,
+        "--workers",
+        "720",
+        "--concurrent",
+        "1",
+        "--out",
+        &out,
+    ]);
+    assert!(ok, "{err}");
+    let wide = row(&text, "720");
+    assert!(
+        (wide - (1.2 + 0.025 + 0.004)).abs() < 0.002,
+        "{wide}\n{text}"
+    );
+    // The update column: 0.029 s of the 1.229 s generation.
+    assert!(text.contains("0.03 s (2.4 %)"), "{text}");
     // The GA folder has no such term.
     large_run_folder(&d.join("ga"));
     let out = d.join("c").display().to_string();

@@ -766,32 +766,23 @@ impl Slot<'_> {
                 0 | 2 if !g.validate.is_empty() => Some(1),
                 _ => None,
             };
-            let end = match next {
-                // The master's optimiser step after the update's sum.
-                Some(p) => {
-                    let end = if self.phase == 2 {
-                        end + self.run.master_seconds
-                    } else {
-                        end
-                    };
-                    self.phase = p;
-                    end
-                }
+            // The master's part of the ES family's update: its optimiser step after the
+            // update's sum, or (a recording without update jobs) the whole update at the
+            // generation's end.
+            let end = if self.phase == 2 || (next.is_none() && g.update.is_empty()) {
+                end + self.run.master_seconds
+            } else {
+                end
+            };
+            match next {
+                Some(p) => self.phase = p,
                 None => {
-                    // The master's update (the ES family) before the next generation's
-                    // jobs, when the recording has no update jobs.
-                    let end = if g.update.is_empty() {
-                        end + self.run.master_seconds
-                    } else {
-                        end
-                    };
                     self.finished.push((self.gen_start, end));
                     self.gen_start = end;
                     self.gen = (self.gen + 1) % self.run.generations.len();
                     self.phase = 0;
-                    end
                 }
-            };
+            }
             self.next = 0;
             self.release = end;
         }

@@ -7,7 +7,10 @@
 //!    and for 4 live runs sharing the workers;
 //! 3. from those, the projected overhead of a population-1000 Large-net generation on
 //!    720 worker cores, against the compute time of that generation;
-//! 4. the scaling from one to two `deepga worker` processes on this machine.
+//! 4. the scaling from one to two `deepga worker` processes on this machine;
+//! 5. an evolution strategy's update summed on the workers (population 5000, the Large
+//!    net: 124 jobs of 32,768 parameters) against the same sum on this machine's
+//!    threads, and its projection on 720 worker cores.
 use super::{verdict, Row};
 use anyhow::{Context, Result};
 use deepga::cluster::master::RedisEvaluator;
@@ -248,6 +251,76 @@ pub fn section(game: &str, url: &str, rows: &mut Vec<Row>) -> Result<()> {
         component: "cluster 2 worker processes".into(),
         micros: 1e6 / rate[1],
         note: format!("{:.2}x one process", rate[1] / rate[0]),
+    });
+    update_on_workers(&large, &opts, rows)
+}
+
+/// Item 5: the ES update of population 5000 on the Large net, summed by two in-process
+/// worker threads over Redis and by two local threads: the same bits, and the cost of
+/// the round trips (publishing the sum, 124 jobs, gathering 16 MB).
+fn update_on_workers(large: &Config, opts: &ClusterOptions, rows: &mut Vec<Row>) -> Result<()> {
+    use deepga::config::EsConfig;
+    use deepga::eval::{NoiseSpec, NoiseSum};
+    use deepga::ga::es::{centered_ranks, pair_weights};
+    use deepga::seed::{derive, tags};
+    let pairs = 2500usize;
+    let es = EsConfig::default();
+    let table = deepga::genome::NoiseTable::shared(es.noise_seed, es.noise_table);
+    let mut local = LocalEvaluator::new(&large.env, &large.net, 2, 1)?;
+    let n = local.layout().total();
+    let returns: Vec<f64> = (0..2 * pairs).map(|i| ((i * 7919) % 1000) as f64).collect();
+    let sum = |generation: u64| NoiseSum {
+        generation,
+        noise: NoiseSpec {
+            seed: es.noise_seed,
+            len: es.noise_table,
+        },
+        offsets: (0..pairs as u64)
+            .map(|p| table.offset(derive(1, &[tags::PERTURB, generation, p]), n))
+            .collect(),
+        weights: pair_weights(&centered_ranks(&returns)),
+        n,
+        count: returns.len(),
+    };
+    let time = |eval: &mut dyn Evaluator, s: &NoiseSum| -> Result<(f64, Vec<f32>)> {
+        let t = Instant::now();
+        let v = eval.noise_sum(s, &|_, _| {})?;
+        Ok((t.elapsed().as_secs_f64(), v))
+    };
+    time(&mut local, &sum(0))?;
+    let (t_local, v_local) = time(&mut local, &sum(1))?;
+    let mut master = RedisEvaluator::new(large, "bench-update", opts)?;
+    let (stop, h) = spawn_workers(opts, 2, false);
+    time(&mut master, &sum(0))?; // warm-up: the workers learn the run
+    let (t_redis, v_redis) = time(&mut master, &sum(1))?;
+    stop.store(true, Ordering::Relaxed);
+    h.join().ok();
+    drop(master);
+    anyhow::ensure!(
+        v_local
+            .iter()
+            .map(|x| x.to_bits())
+            .eq(v_redis.iter().map(|x| x.to_bits())),
+        "the update summed on the workers differs from the local one"
+    );
+    let jobs = sum(1).jobs().len();
+    // On 720 cores every job runs at once: one job's time (a thread's share of the local
+    // sum) plus the round trips measured here.
+    let per_job = t_local * 2.0 / jobs as f64;
+    let overhead = (t_redis - t_local).max(0.0);
+    let projected = per_job * jobs.div_ceil(CORES) as f64 + overhead;
+    println!(
+        "  es update on the workers (population {}, Large net {n} params, {jobs} jobs): {t_redis:.2} s on 2 worker threads over Redis vs {t_local:.2} s on 2 local threads (the same bits), {overhead:.2} s of round trips; projected on {CORES} cores: {projected:.3} s (one wave of {:.0} ms jobs)",
+        2 * pairs,
+        per_job * 1e3
+    );
+    rows.push(Row {
+        component: "cluster es update (N = 5000, Large net, 2 workers)".into(),
+        micros: t_redis * 1e6,
+        note: format!(
+            "{:.2} s local; {projected:.3} s projected on {CORES} cores",
+            t_local
+        ),
     });
     Ok(())
 }

@@ -5,6 +5,7 @@
 use super::Row;
 use anyhow::Result;
 use deepga::config::EsConfig;
+use deepga::eval::{NoiseSpec, NoiseSum, SUM_JOB};
 use deepga::ga::es::{centered_ranks, gradient, pair_weights, Optimizer};
 use deepga::genome::{build, init_params, NoiseTable, Recipe};
 use deepga::nn::{layout, Arch, NetConfig};
@@ -65,6 +66,7 @@ pub fn section(game: &str, rows: &mut Vec<Row>) -> Result<()> {
         "the {:.0} MB noise table made in {made:.1} s",
         table.bytes() as f64 / 1e6
     );
+    job_row(&table, n, rows)?;
     // What a worker does before an individual plays: the GA mutates its parent (one
     // Gaussian draw per parameter), ES adds sigma times a slice of the table.
     let mut parent = vec![0f32; n];
@@ -107,6 +109,48 @@ pub fn section(game: &str, rows: &mut Vec<Row>) -> Result<()> {
         note: format!("GA mutation {:.0} us", mutate_us),
     });
     vbn_rows(game, rows)
+}
+
+/// One job of the update as a cluster's worker computes it ([`NoiseSum`]: 32,768
+/// parameters over the 2500 pairs, one thread), and the jobs of the Large net's update.
+fn job_row(table: &NoiseTable, n: usize, rows: &mut Vec<Row>) -> Result<()> {
+    let es = EsConfig::default();
+    let returns: Vec<f64> = (0..2 * PAIRS).map(|i| ((i * 7919) % 1000) as f64).collect();
+    let sum = NoiseSum {
+        generation: 0,
+        noise: NoiseSpec {
+            seed: es.noise_seed,
+            len: es.noise_table,
+        },
+        offsets: (0..PAIRS as u64)
+            .map(|p| table.offset(derive(1, &[tags::PERTURB, 0, p]), n))
+            .collect(),
+        weights: pair_weights(&centered_ranks(&returns)),
+        n,
+        count: returns.len(),
+    };
+    let jobs = sum.jobs();
+    // Jobs spread over the parameters, as a worker meets them (first touch included).
+    let mut k = 0usize;
+    let us = super::time(15, || {
+        k = (k + 37) % jobs.len();
+        std::hint::black_box(sum.compute(table, jobs[k].clone()));
+        Ok(())
+    })?;
+    let gb = (PAIRS * SUM_JOB * 4) as f64 / 1e9;
+    println!(
+        "es update job on a worker ({SUM_JOB} params x {PAIRS} pairs, 1 thread): {:.1} ms, reading {gb:.2} GB at {:.1} GB/s; the Large net's update is {} such jobs, {:.2} s of one thread",
+        us / 1e3,
+        gb / (us / 1e6),
+        jobs.len(),
+        jobs.len() as f64 * us / 1e6
+    );
+    rows.push(Row {
+        component: format!("es update job ({SUM_JOB} params, 1 thread)"),
+        micros: us,
+        note: format!("{} jobs for the Large net", jobs.len()),
+    });
+    Ok(())
 }
 
 /// Virtual batch normalisation's reference pass (`net.vbn`, `docs/algorithms.md`): what
