@@ -257,23 +257,39 @@ impl RedisEvaluator {
         &self.keys
     }
 
+    /// One job's message on the jobs stream (JSON).
+    #[allow(clippy::too_many_arguments)]
+    fn msg(
+        &self,
+        generation: u64,
+        phase: Phase,
+        pool_key: &str,
+        sigma: f32,
+        index: usize,
+        job: Job,
+        sum: Option<std::ops::Range<usize>>,
+    ) -> Vec<u8> {
+        serde_json::to_vec(&JobMsg {
+            version: VERSION.to_string(),
+            session: self.run.session.clone(),
+            config_hash: self.run.config_hash.clone(),
+            generation,
+            phase,
+            pool_key: pool_key.to_string(),
+            sigma,
+            index,
+            job,
+            sum,
+        })
+        .unwrap_or_default()
+    }
+
     fn job_msgs(&self, batch: &Batch, jobs: &[Job], pool_key: &str) -> Vec<Vec<u8>> {
         jobs.iter()
             .enumerate()
             .map(|(index, job)| {
-                serde_json::to_vec(&JobMsg {
-                    version: VERSION.to_string(),
-                    session: self.run.session.clone(),
-                    config_hash: self.run.config_hash.clone(),
-                    generation: batch.generation,
-                    phase: batch.phase,
-                    pool_key: pool_key.to_string(),
-                    sigma: batch.sigma,
-                    index,
-                    job: job.clone(),
-                    sum: None,
-                })
-                .unwrap_or_default()
+                let (g, p, sigma) = (batch.generation, batch.phase, batch.sigma);
+                self.msg(g, p, pool_key, sigma, index, job.clone(), None)
             })
             .collect()
     }
@@ -281,28 +297,26 @@ impl RedisEvaluator {
     /// The messages of a sum's jobs: one per range of [`NoiseSum::jobs`], an empty
     /// play job each.
     fn sum_msgs(&self, sum: &NoiseSum, pool_key: &str) -> Vec<Vec<u8>> {
+        let empty = Job {
+            recipe: crate::genome::Recipe::Cached(0),
+            episode_seeds: Vec::new(),
+            frame_cap: 0,
+            behaviour: false,
+        };
         sum.jobs()
             .into_iter()
             .enumerate()
             .map(|(index, range)| {
-                serde_json::to_vec(&JobMsg {
-                    version: VERSION.to_string(),
-                    session: self.run.session.clone(),
-                    config_hash: self.run.config_hash.clone(),
-                    generation: sum.generation,
-                    phase: Phase::Update,
-                    pool_key: pool_key.to_string(),
-                    sigma: 0.0,
+                let g = sum.generation;
+                self.msg(
+                    g,
+                    Phase::Update,
+                    pool_key,
+                    0.0,
                     index,
-                    job: Job {
-                        recipe: crate::genome::Recipe::Cached(0),
-                        episode_seeds: Vec::new(),
-                        frame_cap: 0,
-                        behaviour: false,
-                    },
-                    sum: Some(range),
-                })
-                .unwrap_or_default()
+                    empty.clone(),
+                    Some(range),
+                )
             })
             .collect()
     }
