@@ -293,7 +293,8 @@ pub struct DryRun {
     pub rate: f64,
     /// Where `rate` comes from.
     pub rate_source: String,
-    /// Projected wall seconds of what is left (the runs one after another).
+    /// Projected wall seconds of what is left (the runs one after another), in whole
+    /// generations of the recorded (or assumed) frames per generation.
     pub seconds: f64,
     /// Projected disk of the finished run folder, bytes.
     pub disk_bytes: u64,
@@ -416,8 +417,16 @@ pub fn dry_run(plan: &Plan, plan_path: &Path) -> Result<Vec<DryRun>, StudyError>
         let disk = generations * generation_bytes(&run.config)
             + elite_bytes(&run.config, generations)
             + 100_000.0;
+        // The budget is checked between generations: what is left is played in whole
+        // generations (one of a pilot's 5 M-frame runs is a 9 M-frame generation at
+        // population 1000).
+        let played = if left > 0 && frames > 0 {
+            (left as f64 / per_generation.max(1.0)).ceil() * per_generation
+        } else {
+            left as f64
+        };
         out.push(DryRun {
-            seconds: left as f64 / rate.max(1e-9),
+            seconds: played / rate.max(1e-9),
             disk_bytes: disk as u64,
             run,
             action,
