@@ -377,9 +377,11 @@ pub struct RecordedRun {
 /// evolution strategies' update"). A cluster's master node reads faster.
 pub const DEFAULT_MASTER_GBPS: f64 = 26.1;
 
-/// The master's update of an evolution strategy, one generation: it reads one noise
-/// slice of the parameter count per mirrored pair (`population / 2` slices of `params`
-/// f32s) while the workers wait. [`simulate`] adds it to the end of each generation.
+/// The master's part of an evolution strategy's update, one generation: Adam after the
+/// workers' `update` jobs (replayed by [`simulate`] as a batch), or, for a recording
+/// made before the update went to the workers, the whole update: one noise slice of the
+/// parameter count per mirrored pair (`population / 2` slices of `params` f32s) read
+/// while the workers wait, added to the end of each generation.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct MasterUpdate {
     /// Whether the recording's update was summed on the workers (its `update` jobs are
@@ -990,7 +992,7 @@ pub struct ClusterPlan {
     pub split_validation: Option<f64>,
     /// `--node`: the node's memory bound, already applied to the rows' times.
     pub node: Option<NodeBound>,
-    /// The ES family's update on the master, added to every generation (`None` for the
+    /// The ES family's update, the master's part of it ([`MasterUpdate`]; `None` for the
     /// seed-chain algorithms).
     pub master_update: Option<MasterUpdate>,
     pub rows: Vec<PlanRow>,

@@ -1,5 +1,6 @@
-//! The evolution strategies' update: what the master computes between a generation's
-//! training batch and its validation batch (`docs/algorithms.md`), timed for the Deep GA
+//! The evolution strategies' update: what a run computes between a generation's training
+//! batch and its validation batch (`docs/algorithms.md`; on a cluster the workers sum it
+//! in jobs of 32,768 parameters, the master runs Adam), timed for the Deep GA
 //! repository's Atari setting: population 5000 (2500 mirrored pairs) on the Large net,
 //! with the 1 GB shared noise table.
 use super::Row;
