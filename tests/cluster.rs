@@ -924,7 +924,14 @@ fn ctrl_c_stops_master_and_worker_without_a_lost_connection() {
         .spawn()
         .unwrap();
     let worker_err = stderr_of(&mut w);
-    let mut p = Procs(vec![w]);
+    // A second worker, stopped by SIGTERM at the end (as SLURM ends a job step).
+    let mut w2 = command(&server, &["worker", "--redis", &url, "--threads", "1"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let worker2_err = stderr_of(&mut w2);
+    let mut p = Procs(vec![w, w2]);
     let dir = tempdir("sigint").join("run");
     let d = dir.display().to_string();
     let mut m = command(&server, &master_args(&url, &d, &o))
@@ -937,8 +944,8 @@ fn ctrl_c_stops_master_and_worker_without_a_lost_connection() {
     wait_for("two generations", || {
         std::fs::read_to_string(dir.join("log.csv")).is_ok_and(|l| l.lines().count() >= 3)
     });
-    sigint(&p.0[1]);
-    let status = wait_exit(&mut p.0[1], "the master");
+    sigint(&p.0[2]);
+    let status = wait_exit(&mut p.0[2], "the master");
     let err = master_err.lock().unwrap().clone();
     assert!(status.success(), "master: {status:?}: {err}");
     assert!(err.contains("Ctrl-C"), "{err}");
@@ -979,6 +986,20 @@ fn ctrl_c_stops_master_and_worker_without_a_lost_connection() {
     let err = worker_err.lock().unwrap().clone();
     assert!(status.success(), "worker: {status:?}: {err}");
     assert!(err.contains("Ctrl-C: stopping"), "{err}");
+    assert!(
+        !err.contains("lost Redis") && !err.contains("reconnected"),
+        "{err}"
+    );
+    // SIGTERM: the same clean stop, exit status 0.
+    let ok = Command::new("kill")
+        .args(["-TERM", &p.0[1].id().to_string()])
+        .status()
+        .unwrap();
+    assert!(ok.success());
+    let status = wait_exit(&mut p.0[1], "the second worker");
+    let err = worker2_err.lock().unwrap().clone();
+    assert!(status.success(), "worker: {status:?}: {err}");
+    assert!(err.contains("SIGTERM: stopping"), "{err}");
     assert!(
         !err.contains("lost Redis") && !err.contains("reconnected"),
         "{err}"

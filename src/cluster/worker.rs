@@ -63,11 +63,34 @@ pub struct WorkerOptions {
     pub allow_other_build: bool,
 }
 
-/// The stop flag of a `deepga worker` process: the first Ctrl-C (SIGINT) sets it, and
-/// the worker stops once its threads' current jobs are played and posted (no job is left
-/// half done); a second Ctrl-C exits at once (the master reclaims what was in flight).
+/// The stop flag of a `deepga worker` process: the first Ctrl-C (SIGINT) or SIGTERM sets
+/// it, and the worker stops once its threads' current jobs are played and posted (no job
+/// is left half done, so the master need not wait out its claim timeout: SLURM ends a
+/// job step with SIGTERM); a second signal exits at once (the master reclaims what was
+/// in flight).
 pub fn stop_on_ctrl_c() -> Arc<AtomicBool> {
     let stop = Arc::new(AtomicBool::new(false));
+    // SIGTERM on a thread of its own (signal-hook; ctrlc takes SIGINT only, and its
+    // `termination` feature would change every subcommand's SIGTERM, `train`'s too).
+    match signal_hook::iterator::Signals::new([signal_hook::consts::SIGTERM]) {
+        Ok(mut signals) => {
+            let s = stop.clone();
+            std::thread::spawn(move || {
+                for _ in signals.forever() {
+                    if s.swap(true, Ordering::SeqCst) {
+                        eprintln!(
+                            "second signal: exiting now (the master requeues the jobs in flight)"
+                        );
+                        std::process::exit(143);
+                    }
+                    eprintln!(
+                        "SIGTERM: stopping after the jobs in flight (a second signal exits now)"
+                    );
+                }
+            });
+        }
+        Err(e) => eprintln!("warning: SIGTERM will end the worker at once ({e})"),
+    }
     let s = stop.clone();
     let installed = ctrlc::set_handler(move || {
         if s.swap(true, Ordering::SeqCst) {
