@@ -875,11 +875,28 @@ fn validation_split_to_the_pool_width_equals_the_local_run() {
 }
 
 fn sigint(child: &Child) {
+    signal(child, "-INT");
+}
+
+fn signal(child: &Child, sig: &str) {
     let ok = Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
+        .args([sig, &child.id().to_string()])
         .status()
         .unwrap();
     assert!(ok.success());
+}
+
+/// A process stopped by a signal: status 0, `said` on its stderr, and the interrupted
+/// Redis call not reported as a lost connection.
+fn stopped_cleanly(p: &mut Child, who: &str, err: &std::sync::Mutex<String>, said: &str) {
+    let status = wait_exit(p, who);
+    let err = err.lock().unwrap().clone();
+    assert!(status.success(), "{who}: {status:?}: {err}");
+    assert!(err.contains(said), "{err}");
+    assert!(
+        !err.contains("lost Redis") && !err.contains("reconnected"),
+        "{err}"
+    );
 }
 
 /// Collects a child's stderr on a thread of its own (so it never blocks on a full pipe).
@@ -945,14 +962,7 @@ fn ctrl_c_stops_master_and_worker_without_a_lost_connection() {
         std::fs::read_to_string(dir.join("log.csv")).is_ok_and(|l| l.lines().count() >= 3)
     });
     sigint(&p.0[2]);
-    let status = wait_exit(&mut p.0[2], "the master");
-    let err = master_err.lock().unwrap().clone();
-    assert!(status.success(), "master: {status:?}: {err}");
-    assert!(err.contains("Ctrl-C"), "{err}");
-    assert!(
-        !err.contains("lost Redis") && !err.contains("reconnected"),
-        "{err}"
-    );
+    stopped_cleanly(&mut p.0[2], "the master", &master_err, "Ctrl-C");
     assert!(
         dir.join("checkpoint.json").exists(),
         "stopped at a checkpoint"
@@ -982,27 +992,14 @@ fn ctrl_c_stops_master_and_worker_without_a_lost_connection() {
     });
     std::thread::sleep(Duration::from_millis(300));
     sigint(&p.0[0]);
-    let status = wait_exit(&mut p.0[0], "the worker");
-    let err = worker_err.lock().unwrap().clone();
-    assert!(status.success(), "worker: {status:?}: {err}");
-    assert!(err.contains("Ctrl-C: stopping"), "{err}");
-    assert!(
-        !err.contains("lost Redis") && !err.contains("reconnected"),
-        "{err}"
-    );
+    stopped_cleanly(&mut p.0[0], "the worker", &worker_err, "Ctrl-C: stopping");
     // SIGTERM: the same clean stop, exit status 0.
-    let ok = Command::new("kill")
-        .args(["-TERM", &p.0[1].id().to_string()])
-        .status()
-        .unwrap();
-    assert!(ok.success());
-    let status = wait_exit(&mut p.0[1], "the second worker");
-    let err = worker2_err.lock().unwrap().clone();
-    assert!(status.success(), "worker: {status:?}: {err}");
-    assert!(err.contains("SIGTERM: stopping"), "{err}");
-    assert!(
-        !err.contains("lost Redis") && !err.contains("reconnected"),
-        "{err}"
+    signal(&p.0[1], "-TERM");
+    stopped_cleanly(
+        &mut p.0[1],
+        "the second worker",
+        &worker2_err,
+        "SIGTERM: stopping",
     );
 }
 
