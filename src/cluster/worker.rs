@@ -930,6 +930,19 @@ fn sum_range(
                     }
                     Some(Ok(s)) => Arc::new(s),
                 };
+                // Checked once, when fetched: every slice inside the noise table.
+                let len = sum.table().len();
+                let fits = sum.offsets.len() == sum.weights.len()
+                    && sum
+                        .offsets
+                        .iter()
+                        .all(|&o| o.checked_add(sum.n).is_some_and(|e| e <= len));
+                if !fits {
+                    return Err(ClusterError::Protocol {
+                        stream: key,
+                        msg: "the update's sum has slices that do not fit its noise table".into(),
+                    });
+                }
                 *held = Some((msg.pool_key.clone(), sum.clone()));
                 sum
             }
@@ -944,19 +957,7 @@ fn sum_range(
             ),
         });
     }
-    let table = sum.table();
-    let fits = sum.offsets.len() == sum.weights.len()
-        && sum
-            .offsets
-            .iter()
-            .all(|&o| o.checked_add(sum.n).is_some_and(|e| e <= table.len()));
-    if !fits {
-        return Err(ClusterError::Protocol {
-            stream: key,
-            msg: "the update's sum has slices that do not fit its noise table".into(),
-        });
-    }
-    Ok(Some(sum.compute(&table, range)))
+    Ok(Some(sum.compute(&sum.table(), range)))
 }
 
 /// The pool's members and noise table for a job, fetched and built once per pool and

@@ -346,7 +346,7 @@ pub struct EsSearch {
 }
 
 /// The last update's figures, as the log shows them.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct LastUpdate {
     pub sigma: f32,
     pub update_norm: f64,
@@ -762,12 +762,8 @@ impl Strategy for Es {
                 returns,
                 frames,
                 episode_frames,
-                last: LastUpdate {
-                    sigma: 0.0,
-                    update_norm: 0.0,
-                    param_norm: 0.0,
-                    ratio: 0.0,
-                },
+                // Set by `tell_sum` from the update.
+                last: LastUpdate::default(),
             };
             self.awaiting = Some((sum, trained));
             return Ok(None);
