@@ -262,6 +262,62 @@ fn a_master_killed_mid_generation_resumes_to_the_same_run() {
     check_jobs_csv(&dir, 4, 6, 2);
 }
 
+/// A master SIGKILLed inside generation 0 (before any checkpoint) resumes it from its
+/// journal: the jobs whose results it had are not sent again (their `jobs.csv` rows end
+/// before the kill), and the run equals the local one.
+#[test]
+fn a_master_killed_inside_a_generation_resumes_it_from_the_journal() {
+    let mut o = tiny(600, 2);
+    o.push("ga.population=60".into());
+    let local = local_run(&o, "localjournal");
+    let server = RedisServer::start_with_user("deepga", &redis_support::random_password());
+    let _w = Procs(vec![worker(&server, "w1"), worker(&server, "w2")]);
+    let dir = tempdir("distjournal").join("run");
+    let url = server.url();
+    let d = dir.display().to_string();
+    let mut m = Procs(vec![command(&server, &master_args(&url, &d, &o))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()]);
+    let journal = dir.join(deepga::ga::journal::JOURNAL_FILE);
+    let lines = || {
+        std::fs::read_to_string(&journal)
+            .map(|t| t.lines().filter(|l| l.ends_with('}')).count())
+            .unwrap_or(0)
+    };
+    wait_for("three journaled jobs", || lines() >= 3);
+    m.0[0].kill().unwrap();
+    m.0[0].wait().unwrap();
+    let killed = deepga::eval::unix_seconds();
+    assert!(
+        !dir.join("checkpoint.json").exists(),
+        "killed in generation 0"
+    );
+    let k = lines();
+    let out = command(&server, &["resume", "--redis", &url, &d])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains(&format!(
+            "gen    0 train: {k} of 60 jobs from journal.jsonl"
+        )),
+        "{err}"
+    );
+    assert_eq!(outcome(&local), outcome(&dir));
+    check_jobs_csv(&dir, 2, 60, 2);
+    let text = std::fs::read_to_string(dir.join("jobs.csv")).unwrap();
+    let before = text
+        .lines()
+        .skip(1)
+        .filter(|l| l.starts_with("0,train,"))
+        .filter(|l| l.rsplit(',').next().unwrap().parse::<f64>().unwrap() < killed)
+        .count();
+    assert!(before >= k, "{before} rows before the kill, {k} journaled");
+}
+
 #[test]
 fn a_redis_restart_is_survived() {
     let o = tiny(600, 4);

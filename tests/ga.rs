@@ -233,6 +233,96 @@ fn killed_with_sigkill_and_resumed_equals_uninterrupted() {
     assert_eq!(strip(&c1), strip(&c2));
 }
 
+/// Complete lines of a run folder's `journal.jsonl` (none when it is gone).
+fn journal_lines(dir: &Path) -> usize {
+    std::fs::read_to_string(dir.join(deepga::ga::journal::JOURNAL_FILE))
+        .map(|t| t.lines().filter(|l| l.ends_with('}')).count())
+        .unwrap_or(0)
+}
+
+/// `jobs.csv` rows of generation `g` that a player finished before `t` (Unix seconds).
+fn rows_before(dir: &Path, g: u64, t: f64) -> usize {
+    let text = std::fs::read_to_string(dir.join("jobs.csv")).unwrap();
+    text.lines()
+        .skip(1)
+        .filter(|l| {
+            let c: Vec<&str> = l.split(',').collect();
+            c[0] == g.to_string() && c[7].parse::<f64>().unwrap() < t
+        })
+        .count()
+}
+
+/// Waits until `ready` holds (or 120 s pass), then SIGKILLs `child`; returns the Unix
+/// time of the kill.
+fn kill_when(mut child: std::process::Child, ready: impl Fn() -> bool) -> f64 {
+    let t0 = std::time::Instant::now();
+    while !ready() && t0.elapsed().as_secs() < 120 {
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    deepga::eval::unix_seconds()
+}
+
+/// A generation killed halfway keeps what it played: the resume takes the finished jobs
+/// from the journal (their `jobs.csv` rows keep the times of the killed session) and
+/// plays the rest, and the run equals the uninterrupted one. Killed twice: in generation
+/// 0 (before any checkpoint) and in generation 1.
+#[test]
+fn killed_mid_generation_resumes_from_the_journal_and_equals_uninterrupted() {
+    let args = |dir: &Path| {
+        let mut a = train_args(dir);
+        for o in [
+            "ga.population=120",
+            "ga.max_generations=2",
+            "ga.validation_episodes=4",
+        ] {
+            a.push("--set".into());
+            a.push(o.into());
+        }
+        a
+    };
+    let full = tempdir("jfull");
+    assert!(deepga(&args(&full)).wait().unwrap().success());
+    assert_eq!(journal_lines(&full), 0, "a finished run leaves no journal");
+
+    let cut = tempdir("jcut");
+    let ckpt = cut.join("checkpoint.json");
+    let t1 = kill_when(deepga(&args(&cut)), || {
+        journal_lines(&cut) >= 3 && !ckpt.exists()
+    });
+    assert!(!ckpt.exists(), "killed inside generation 0");
+    let k1 = journal_lines(&cut);
+    let resume = || deepga(&["resume".into(), "--quiet".into(), cut.display().to_string()]);
+    // The journal is removed once the checkpoint covers generation 0: lines after
+    // that are generation 1's.
+    let t2 = kill_when(resume(), || ckpt.exists() && journal_lines(&cut) >= 3);
+    let k2 = journal_lines(&cut);
+    assert!(k1 >= 3 && k2 >= 3, "{k1} and {k2} jobs journaled");
+    assert!(resume().wait().unwrap().success());
+
+    assert!(
+        rows_before(&cut, 0, t1) >= k1,
+        "generation 0: the {k1} jobs journaled before the kill were not played again"
+    );
+    assert!(
+        rows_before(&cut, 1, t2) >= k2,
+        "generation 1: the {k2} jobs journaled before the kill were not played again"
+    );
+    assert_eq!(journal_lines(&cut), 0);
+    assert_eq!(log_body(&full), log_body(&cut));
+    assert_eq!(
+        jobs_rows(&full),
+        jobs_rows(&cut),
+        "jobs.csv: every job once, numbered as in one go"
+    );
+    assert_eq!(elite_seeds(&full), elite_seeds(&cut));
+    assert_eq!(eval_scores(&full), eval_scores(&cut));
+    for d in [full, cut] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
+
 #[test]
 fn resume_of_a_folder_that_is_not_a_run_is_a_clear_error() {
     let d = tempdir("nock");

@@ -189,3 +189,66 @@ fn status_shows_finished_running_stalled_and_failed_runs() {
     assert_eq!(text.trim().lines().count(), 1, "{text}");
     let _ = std::fs::remove_dir_all(&root);
 }
+
+/// A generation an hour long (the chapter-7 pilot's on a laptop) is not "stalled" while
+/// its jobs finish: status reads the journal of the generation in flight for its jobs,
+/// frames and liveness. Killed, and its files made two hours old, the run is stalled;
+/// a journal written just now (a run that goes on) makes it running again.
+#[test]
+fn status_reads_the_generation_in_flight_from_its_journal() {
+    let root = tempdir("journal");
+    let dir = root.join("frostbite-long");
+    let journal = dir.join(deepga::ga::journal::JOURNAL_FILE);
+    let lines = || {
+        std::fs::read_to_string(&journal)
+            .map(|t| t.lines().filter(|l| l.ends_with('}')).count())
+            .unwrap_or(0)
+    };
+    let mut child = Command::new(env!("CARGO_BIN_EXE_deepga"))
+        .args(train_args(&dir, 5, 1, &["--set", "ga.population=2000"]))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    while lines() < 3 && t0.elapsed().as_secs() < 120 {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let (ok, text) = deepga(&["status".into(), dir.display().to_string()]);
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(ok, "{text}");
+    assert!(
+        !dir.join("checkpoint.json").exists(),
+        "still in generation 0"
+    );
+    let r = text.lines().nth(1).unwrap();
+    assert!(
+        r.contains("running (gen 0: ") && r.contains(" jobs played)"),
+        "{text}"
+    );
+    // game, variant, seed, gen, `F fr, gen 0/1`, the bar, elite, frames/s, ...
+    let cells: Vec<&str> = r.split_whitespace().collect();
+    assert_eq!(
+        &cells[3..8],
+        &[cells[3], cells[4], "fr,", "gen", "0/1"],
+        "{text}"
+    );
+    assert_ne!(cells[4], "0", "the journal's frames are counted: {text}");
+    assert!(
+        cells[10].parse::<f64>().is_ok_and(|f| f > 0.0),
+        "a pace: {text}"
+    );
+
+    age(&dir, 7200);
+    let (_, text) = deepga(&["status".into(), dir.display().to_string()]);
+    assert!(text.lines().nth(1).unwrap().contains("stalled"), "{text}");
+    let f = std::fs::File::options()
+        .append(true)
+        .open(&journal)
+        .unwrap();
+    f.set_modified(SystemTime::now()).unwrap();
+    let (_, text) = deepga(&["status".into(), dir.display().to_string()]);
+    assert!(text.lines().nth(1).unwrap().contains("running"), "{text}");
+    let _ = std::fs::remove_dir_all(&root);
+}

@@ -545,7 +545,14 @@ impl RedisEvaluator {
                         ),
                     });
                 }
-                on_job(time, &episodes);
+                // Placed in the batch's job it was split from (the journal's key).
+                let (of_job, ref part) = plan[index];
+                let time = crate::eval::JobTime {
+                    of_job,
+                    first_episode: part.start,
+                    ..time.clone()
+                };
+                on_job(&time, &episodes);
                 sub[index] = episodes;
                 Ok(())
             };
@@ -726,6 +733,8 @@ impl RedisEvaluator {
                             worker: meta.worker.clone(),
                             start,
                             end,
+                            of_job: meta.index,
+                            first_episode: 0,
                         };
                         accept(meta.index, &eps, &time)?;
                         results[meta.index] = Some((eps, meta.worker));

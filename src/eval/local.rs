@@ -107,6 +107,8 @@ impl Evaluator for LocalEvaluator {
                 worker: format!("local/{t}"),
                 start,
                 end: unix_seconds(),
+                of_job: i,
+                first_episode: 0,
             };
             on_job(&time, &episodes);
             Ok(episodes)
@@ -142,6 +144,8 @@ impl Evaluator for LocalEvaluator {
                 worker: format!("local/{t}"),
                 start,
                 end: unix_seconds(),
+                of_job: i,
+                first_episode: 0,
             };
             on_job(&time, &[]);
             Ok(part)

@@ -229,6 +229,14 @@ pub struct JobTime {
     pub start: f64,
     /// Wall-clock end of the job, seconds since the Unix epoch (the player's clock).
     pub end: f64,
+    /// The job of the batch these episodes belong to, and the place of the first of
+    /// them among its episodes: a cluster plays a job's episodes as several jobs when
+    /// its threads outnumber the batch's jobs ([`split_jobs`]), so `job` (as played) is
+    /// not always the batch's. On one machine: `job` and 0.
+    #[serde(default)]
+    pub of_job: usize,
+    #[serde(default)]
+    pub first_episode: usize,
 }
 
 /// Seconds since the Unix epoch, for [`JobTime`].
@@ -297,6 +305,8 @@ pub trait Evaluator {
                 worker: "local/0".into(),
                 start,
                 end: unix_seconds(),
+                of_job: i,
+                first_episode: 0,
             };
             on_job(&time, &[]);
         }

@@ -222,6 +222,8 @@ pub fn evaluate_timed(
             worker: format!("local/{i}"),
             start,
             end: crate::eval::unix_seconds(),
+            of_job: i,
+            first_episode: 0,
         };
         let eps: Vec<Episode> = share.iter().map(|(_, e)| e.clone()).collect();
         if !eps.is_empty() {

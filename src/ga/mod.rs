@@ -27,6 +27,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 pub mod checkpoint;
 pub mod es;
+pub mod journal;
 pub mod log;
 pub mod novelty;
 pub mod nses;

@@ -6,6 +6,7 @@
 //! checkpoint is written atomically after the logs and elites, and a resume drops log
 //! rows of generations the checkpoint does not cover. A folder killed before its first
 //! checkpoint (its `config.toml` written, no `checkpoint.json`) resumes at generation 0.
+use super::journal::{BatchTag, Journal, JOURNAL_FILE};
 use super::log::{
     elite_file_name, CHECKPOINT_FILE, CONFIG_FILE, ELITES_DIR, ELITE_FILE, ERROR_FILE, EVAL_FILE,
     JOBS_COLUMNS, JOBS_CSV, LOG_CSV, LOG_JSONL,
@@ -399,6 +400,18 @@ fn truncate_jobs(dir: &Path, keep: u64, keep_final: bool) -> Result<(), RunError
 /// A row of `jobs.csv`. Worker names are the user's (`--name`): a comma, quote or line
 /// break in one is written as `_`, so the file stays plain CSV that splits on commas.
 fn job_row(generation: u64, phase: Phase, time: &JobTime, episodes: &[Episode]) -> String {
+    let frames = episodes.iter().map(|e| e.frames).sum();
+    job_row_of(generation, phase, time, episodes.len(), frames)
+}
+
+/// A row of `jobs.csv` from a job's episode count and frames.
+fn job_row_of(
+    generation: u64,
+    phase: Phase,
+    time: &JobTime,
+    episodes: usize,
+    frames: u64,
+) -> String {
     let worker: String = time
         .worker
         .chars()
@@ -414,11 +427,32 @@ fn job_row(generation: u64, phase: Phase, time: &JobTime, episodes: &[Episode]) 
         "{generation},{},{},{},{},{worker},{:.6},{:.6}\n",
         phase.label(),
         time.job,
-        episodes.len(),
-        episodes.iter().map(|e| e.frames).sum::<u64>(),
+        episodes,
+        frames,
         time.start,
         time.end
     )
+}
+
+/// A played batch's rows of `jobs.csv`, numbered as played: in the order of the batch's
+/// jobs and, within a job a cluster split, of its episodes ([`crate::eval::split_jobs`]'s
+/// order, so a batch played in one go keeps its numbers). A batch resumed from the
+/// journal numbers its journaled and its new parts alike, so `cluster-plan` reads jobs
+/// 0 to n-1 either way.
+fn batch_rows(generation: u64, phase: Phase, mut rows: Vec<(JobTime, usize, u64)>) -> String {
+    rows.sort_by_key(|(t, _, _)| (t.of_job, t.first_episode));
+    rows.into_iter()
+        .enumerate()
+        .map(|(k, (time, episodes, frames))| {
+            job_row_of(
+                generation,
+                phase,
+                &JobTime { job: k, ..time },
+                episodes,
+                frames,
+            )
+        })
+        .collect()
 }
 
 enum JobsMsg {
@@ -674,6 +708,7 @@ pub fn run_loop(
     budget.set_position(done.min(total));
     budget.reset_eta();
     let jobs_log = JobsLog::start(dir.join(JOBS_CSV));
+    let mut journal = Journal::open(dir)?;
     let mut ran = 0u64;
     let mut tb: Option<EventWriter> = None;
     while !ga.finished() && !opts.stopping() && opts.stop_after.is_none_or(|n| ran < n) {
@@ -683,6 +718,17 @@ pub fn run_loop(
         let mut returns: Vec<f64> = Vec::new();
         let log = loop {
             let batch = ga.ask();
+            // The jobs of this batch a stopped session finished are in the journal: they
+            // are not played again (their episodes are the same bits).
+            let key = BatchTag::of(&batch);
+            let mut played = journal.played(&key, &batch);
+            let missing: Vec<usize> = (0..batch.jobs.len())
+                .filter(|i| !played.contains_key(i))
+                .collect();
+            let sub = (!played.is_empty()).then(|| Batch {
+                jobs: missing.iter().map(|&i| batch.jobs[i].clone()).collect(),
+                ..batch.clone()
+            });
             // The bar counts episodes (a cluster may split the batch's jobs), right below
             // its run's budget bar, wherever the other runs' bars are.
             let episodes: usize = batch.jobs.iter().map(|j| j.episode_seeds.len()).sum();
@@ -695,19 +741,66 @@ pub fn run_loop(
                 batch.generation,
                 batch.phase.label()
             )));
-            let rows = Mutex::new(String::new());
-            let on_job = |time: &JobTime, episodes: &[Episode]| {
-                bar.inc(episodes.len() as u64);
+            if !played.is_empty() {
+                let eps = played.values().map(|(e, _)| e);
+                bar.inc(eps.clone().map(|e| e.len() as u64).sum());
                 if by_frames {
-                    budget.inc(episodes.iter().map(|e| e.frames).sum());
+                    budget.inc(eps.flatten().map(|e| e.frames).sum());
+                }
+                say(
+                    &multi,
+                    format!(
+                        "{tag}gen {:>4} {}: {} of {} jobs from {JOURNAL_FILE}, {} to play",
+                        batch.generation,
+                        batch.phase.label(),
+                        played.len(),
+                        batch.jobs.len(),
+                        missing.len()
+                    ),
+                );
+            }
+            let rows = Mutex::new(Vec::<(JobTime, usize, u64)>::new());
+            let on_job = |time: &JobTime, episodes: &[Episode]| {
+                // In the whole batch's numbering when only the missing jobs are played.
+                let time = match &sub {
+                    Some(_) => JobTime {
+                        of_job: missing.get(time.of_job).copied().unwrap_or(usize::MAX),
+                        ..time.clone()
+                    },
+                    None => time.clone(),
+                };
+                journal.record(&key, &time, episodes);
+                bar.inc(episodes.len() as u64);
+                let frames = episodes.iter().map(|e| e.frames).sum();
+                if by_frames {
+                    budget.inc(frames);
                 }
                 if let Ok(mut r) = rows.lock() {
-                    r.push_str(&job_row(batch.generation, batch.phase, time, episodes));
+                    r.push((time, episodes.len(), frames));
                 }
             };
             let phase_start = std::time::Instant::now();
-            let results = eval.evaluate(&batch, &on_job)?;
+            let got = eval.evaluate(sub.as_ref().unwrap_or(&batch), &on_job)?;
+            journal.check()?;
             phases.push((batch.phase.label(), phase_start.elapsed().as_secs_f64()));
+            let mut rows = rows.into_inner().unwrap_or_default();
+            let results: Vec<Vec<Episode>> = if sub.is_none() {
+                got
+            } else {
+                let mut got = got.into_iter();
+                (0..batch.jobs.len())
+                    .map(|i| match played.remove(&i) {
+                        Some((eps, parts)) => {
+                            rows.extend(parts.into_iter().map(|r| {
+                                let frames = r.episodes.iter().map(|e| e.frames).sum();
+                                (r.time, r.episodes.len(), frames)
+                            }));
+                            eps
+                        }
+                        None => got.next().unwrap_or_default(),
+                    })
+                    .collect()
+            };
             if batch.phase == crate::eval::Phase::Train {
                 // Each individual's training return (its episodes' mean), for the histogram.
                 returns = results
@@ -715,7 +808,7 @@ pub fn run_loop(
                     .map(|eps| eps.iter().map(|e| e.ret).sum::<f64>() / eps.len().max(1) as f64)
                     .collect();
             }
-            jobs_log.append(rows.into_inner().unwrap_or_default());
+            jobs_log.append(batch_rows(batch.generation, batch.phase, rows));
             bar.finish_and_clear();
             if let Some(log) = ga.tell(results)? {
                 break log;
@@ -773,6 +866,8 @@ pub fn run_loop(
         // Every row of this generation is on disk before the checkpoint covers it.
         jobs_log.sync()?;
         write_checkpoint(ga.as_ref(), dir)?;
+        // The checkpoint covers the generation: its journal is done with.
+        journal.clear()?;
         let state = ga.state();
         budget.set_position(
             if by_frames {

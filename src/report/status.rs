@@ -1,5 +1,6 @@
 //! `deepga status`: where every run of a results tree stands, read from its files only
-//! (`config.toml`, `log.csv`, `eval.json`, `error.txt` and the checkpoint's time), so it
+//! (`config.toml`, `log.csv`, `eval.json`, `error.txt`, the journal of the generation in
+//! flight and the checkpoint's time), so it
 //! never blocks or changes a run that is writing, and reads a cluster run's folder
 //! like a local one.
 //!
@@ -8,14 +9,15 @@
 //!   when its budget is spent);
 //! - **failed** when the run recorded an error (`error.txt`, written by the run when it
 //!   stops on one) after its last checkpoint; the row shows the error's line;
-//! - **stalled** when its last checkpoint (or, before the first one, its `config.toml`)
-//!   is older than [`STALL_GENERATIONS`] times its slowest recent generation, and at
+//! - **stalled** when its last checkpoint (or, before the first one, its `config.toml`),
+//!   and the last job its journal holds of the generation in flight, are older than [`STALL_GENERATIONS`] times its slowest recent generation, and at
 //!   least [`STALL_MIN_SECONDS`] (choice: a few generations' time, as the issue says,
 //!   with a floor so that short generations do not flicker; before the first
 //!   generation, whose length is unknown, [`STALL_FIRST_SECONDS`]);
 //! - **running** otherwise.
 use super::runs::{discover_runs, load_run, variant_order};
 use super::ReportError;
+use crate::ga::journal::{Journal, JOURNAL_FILE};
 use crate::ga::log::{CHECKPOINT_FILE, CONFIG_FILE, ERROR_FILE, EVAL_FILE, LOG_CSV};
 use std::path::{Path, PathBuf};
 use std::time::SystemTime;
@@ -58,7 +60,8 @@ pub struct RunStatus {
     pub seed: u64,
     /// Generations finished.
     pub generations: u64,
-    /// Frames so far.
+    /// Frames so far: the finished generations' and the generation in flight's played
+    /// jobs'.
     pub frames: u64,
     /// The frame budget (`ga.frame_budget`; 0 = the run counts generations).
     pub frame_budget: u64,
@@ -73,8 +76,12 @@ pub struct RunStatus {
     /// Seconds until the budget is spent at the recent pace.
     pub eta_seconds: Option<f64>,
     pub state: RunState,
-    /// Seconds since the last checkpoint (or since the folder was made).
+    /// Seconds since the last checkpoint (or since the folder was made), or since the
+    /// last job of the generation in flight finished when that is sooner.
     pub idle_seconds: f64,
+    /// Jobs of the generation in flight already played (its journal's), whose frames
+    /// `frames` includes.
+    pub in_flight_jobs: usize,
     /// The recorded error's last line (failed runs).
     pub error: Option<String>,
 }
@@ -216,6 +223,20 @@ pub fn run_status(dir: &Path, now: SystemTime) -> Result<RunStatus, ReportError>
         dir.join(CONFIG_FILE)
     };
     let idle = age(&progress_file, now).unwrap_or(0.0);
+    // The generation in flight: what its journal holds (its frames, its pace before the
+    // first generation ends, and the time of its last finished job, which says the run
+    // is alive when its checkpoints are an hour apart).
+    let flight = Journal::open(dir)
+        .map(|j| j.progress(generations))
+        .unwrap_or_default();
+    let idle = match age(&dir.join(JOURNAL_FILE), now) {
+        Some(a) if flight.jobs > 0 => idle.min(a),
+        _ => idle,
+    };
+    let fps = fps.or_else(|| {
+        let span = flight.end - flight.start;
+        (flight.jobs > 0 && span > 0.0).then(|| flight.frames as f64 / span)
+    });
     let error_age = age(&dir.join(ERROR_FILE), now);
     let spent = (frame_budget > 0 && frames >= frame_budget)
         || (max_generations > 0 && generations >= max_generations);
@@ -236,6 +257,11 @@ pub fn run_status(dir: &Path, now: SystemTime) -> Result<RunStatus, ReportError>
     } else {
         (RunState::Running, None)
     };
+    let in_flight_jobs = match state {
+        RunState::Finished => 0,
+        _ => flight.jobs,
+    };
+    let frames = frames + if in_flight_jobs > 0 { flight.frames } else { 0 };
     let eta = match state {
         RunState::Finished => Some(0.0),
         _ if frame_budget > 0 => fps.map(|f| frame_budget.saturating_sub(frames) as f64 / f),
@@ -259,6 +285,7 @@ pub fn run_status(dir: &Path, now: SystemTime) -> Result<RunStatus, ReportError>
         eta_seconds: eta,
         state,
         idle_seconds: idle,
+        in_flight_jobs,
         error,
     })
 }
@@ -416,6 +443,12 @@ pub fn render_text(s: &StudyStatus) -> String {
         let mut state = r.state.label().to_string();
         if r.state == RunState::Stalled {
             state.push_str(&format!(" ({} idle)", fmt_duration(Some(r.idle_seconds))));
+        }
+        if r.in_flight_jobs > 0 {
+            state.push_str(&format!(
+                " (gen {}: {} jobs played)",
+                r.generations, r.in_flight_jobs
+            ));
         }
         if let Some(e) = &r.error {
             state.push_str(&format!(": {e}"));
