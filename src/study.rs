@@ -287,7 +287,8 @@ pub struct DryRun {
     pub action: Action,
     /// The run's frame budget (0: none, capped by generations).
     pub frames: u64,
-    /// Frames already spent (from the folder's `log.csv`).
+    /// Frames already spent (from the folder's `log.csv`, and its journal's for the
+    /// generation in flight).
     pub frames_done: u64,
     /// Frames per second assumed for the run on this machine.
     pub rate: f64,
@@ -392,11 +393,19 @@ pub fn dry_run(plan: &Plan, plan_path: &Path) -> Result<Vec<DryRun>, StudyError>
             }
         };
         let frames = run.config.ga.frame_budget;
-        let frames_done = own.as_ref().map_or(0, |r| r.frames);
+        let checkpointed = own.as_ref().map_or(0, |r| r.frames);
+        // The generation in flight's jobs that its journal holds are not played again.
+        let flight = match action {
+            Action::Resume | Action::Held => crate::ga::journal::Journal::open(&run.dir)
+                .map(|j| j.progress(own.as_ref().map_or(0, |r| r.generations)).frames)
+                .unwrap_or(0),
+            _ => 0,
+        };
+        let frames_done = checkpointed + flight;
         let left = if action == Action::Skip {
             0
         } else {
-            frames.saturating_sub(frames_done)
+            frames.saturating_sub(checkpointed)
         };
         let per_generation = own
             .iter()
@@ -425,6 +434,7 @@ pub fn dry_run(plan: &Plan, plan_path: &Path) -> Result<Vec<DryRun>, StudyError>
         } else {
             left as f64
         };
+        let played = (played - flight as f64).max(0.0);
         out.push(DryRun {
             seconds: played / rate.max(1e-9),
             disk_bytes: disk as u64,

@@ -659,3 +659,57 @@ fn a_dry_run_counts_the_es_familys_dense_elites_on_disk() {
     assert!(es > 16.0, "an ES run's dense elites: {es} MB\n{text}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A run killed inside a generation resumes it from its journal: the dry run counts the
+/// journal's frames as done (here one journaled job of 12,345 frames in generation 0).
+#[test]
+fn a_dry_run_counts_the_generation_in_flight_from_its_journal() {
+    use deepga::eval::{Episode, JobTime, Phase};
+    use deepga::ga::journal::{BatchTag, Journal};
+    let dir = tempdir("dry-run-journal");
+    let plan = write_plan(&dir);
+    let run = dir.join("results/breakout/released/breakout-released-seed-2");
+    let mut args = vec!["train", "--quiet", "--stop-after", "0", "--seed", "2"];
+    let mut sets: Vec<String> = SET.iter().map(|s| s.to_string()).collect();
+    sets.push("net.recurrent=\"released\"".into());
+    sets.push("env.game=\"breakout\"".into());
+    for s in &sets {
+        args.extend(["--set", s.as_str()]);
+    }
+    let r = run.display().to_string();
+    args.extend(["--run-dir", r.as_str()]);
+    let (ok, text) = deepga(&args);
+    assert!(ok, "{text}");
+    let journal = Journal::open(&run).unwrap();
+    let tag = BatchTag {
+        key: "0000000000000000".into(),
+        generation: 0,
+        phase: Phase::Train,
+    };
+    let time = JobTime {
+        job: 0,
+        worker: "local/0".into(),
+        start: 1.0,
+        end: 2.0,
+        of_job: 0,
+        first_episode: 0,
+    };
+    let episode = Episode {
+        ret: 1.0,
+        frames: 12_345,
+        steps: 3_086,
+        bc: Vec::new(),
+    };
+    journal.record(&tag, &time, &[episode]);
+    journal.check().unwrap();
+    let p = plan.display().to_string();
+    let only = "game=breakout,variant=released,seed=2..2";
+    let (ok, text) = deepga(&["study", &p, "--only", only, "--dry-run"]);
+    assert!(ok, "{text}");
+    let line = text
+        .lines()
+        .find(|l| l.contains(" resuming "))
+        .unwrap_or_else(|| panic!("{text}"));
+    assert!(line.split_whitespace().any(|c| c == "12345"), "{text}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
