@@ -12,7 +12,7 @@ use super::plot::{build_charts, chart_file_name, chart_png, CurveOptions};
 use super::published::Sources;
 use super::runs::display_game;
 use super::seeds::{self, across_seeds, SeedOptions};
-use super::status::{bar, budget_text, elite_text, fmt_duration, status, RunState};
+use super::status::{bar, budget_text, elite_text, fmt_duration, state_text, status, RunState};
 use super::table::{build_rows, display_table, legend};
 use super::{write_new, ReportError};
 use base64::Engine;
@@ -176,10 +176,7 @@ pub fn render(
     }
     h.push_str("</tr></thead><tbody>\n");
     for r in &st.runs {
-        let mut state = r.state.label().to_string();
-        if let Some(e) = &r.error {
-            state.push_str(&format!(": {e}"));
-        }
+        let state = state_text(r);
         let cells = [
             (r.game.clone(), false),
             (r.variant.clone(), false),

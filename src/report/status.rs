@@ -423,6 +423,25 @@ pub fn elite_text(r: &RunStatus) -> String {
     }
 }
 
+/// The state column: the state, how long a stalled run has been idle, the jobs played of
+/// the generation in flight, and a failed run's error.
+pub fn state_text(r: &RunStatus) -> String {
+    let mut state = r.state.label().to_string();
+    if r.state == RunState::Stalled {
+        state.push_str(&format!(" ({} idle)", fmt_duration(Some(r.idle_seconds))));
+    }
+    if r.in_flight_jobs > 0 {
+        state.push_str(&format!(
+            " (gen {}: {} jobs played)",
+            r.generations, r.in_flight_jobs
+        ));
+    }
+    if let Some(e) = &r.error {
+        state.push_str(&format!(": {e}"));
+    }
+    state
+}
+
 /// The status as aligned text: one row per run, then the totals.
 pub fn render_text(s: &StudyStatus) -> String {
     let mut rows = vec![[
@@ -440,19 +459,7 @@ pub fn render_text(s: &StudyStatus) -> String {
     .map(String::from)
     .to_vec()];
     for r in &s.runs {
-        let mut state = r.state.label().to_string();
-        if r.state == RunState::Stalled {
-            state.push_str(&format!(" ({} idle)", fmt_duration(Some(r.idle_seconds))));
-        }
-        if r.in_flight_jobs > 0 {
-            state.push_str(&format!(
-                " (gen {}: {} jobs played)",
-                r.generations, r.in_flight_jobs
-            ));
-        }
-        if let Some(e) = &r.error {
-            state.push_str(&format!(": {e}"));
-        }
+        let state = state_text(r);
         rows.push(vec![
             r.game.clone(),
             r.variant.clone(),
