@@ -228,6 +228,15 @@ fn a_worker_killed_mid_job_is_reclaimed_and_the_run_is_unchanged() {
     );
 }
 
+/// A master (`deepga train|resume --redis`) with its output dropped.
+fn silent_master(server: &RedisServer, args: &[&str]) -> Child {
+    command(server, args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
 #[test]
 fn a_master_killed_mid_generation_resumes_to_the_same_run() {
     let o = tiny(600, 4);
@@ -237,11 +246,7 @@ fn a_master_killed_mid_generation_resumes_to_the_same_run() {
     let dir = tempdir("distmaster").join("run");
     let url = server.url();
     let d = dir.display().to_string();
-    let mut m = Procs(vec![command(&server, &master_args(&url, &d, &o))
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap()]);
+    let mut m = Procs(vec![silent_master(&server, &master_args(&url, &d, &o))]);
     let log = dir.join("log.csv");
     wait_for("the first generation", || {
         std::fs::read_to_string(&log).is_ok_and(|s| s.lines().count() >= 2)
@@ -275,11 +280,7 @@ fn a_master_killed_inside_a_generation_resumes_it_from_the_journal() {
     let dir = tempdir("distjournal").join("run");
     let url = server.url();
     let d = dir.display().to_string();
-    let mut m = Procs(vec![command(&server, &master_args(&url, &d, &o))
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap()]);
+    let mut m = Procs(vec![silent_master(&server, &master_args(&url, &d, &o))]);
     let journal = dir.join(deepga::ga::journal::JOURNAL_FILE);
     let lines = || {
         std::fs::read_to_string(&journal)

@@ -58,14 +58,11 @@ fn write_plan(dir: &Path) -> PathBuf {
     path
 }
 
-#[test]
-fn a_small_study_runs_skips_finished_runs_and_resumes_interrupted_ones() {
-    let dir = tempdir("small");
-    let plan = write_plan(&dir);
-    let results = dir.join("results");
-    // One run interrupted before its first generation finished: its folder and config
-    // exist (as `deepga train` leaves them), nothing else.
-    let interrupted = results.join("breakout/released/breakout-released-seed-2");
+/// The plan's run breakout / released / seed 2 under `results`, interrupted before its
+/// first generation finished: its folder and config exist (as `deepga train` leaves
+/// them), nothing else.
+fn interrupted_run(results: &Path) -> PathBuf {
+    let run = results.join("breakout/released/breakout-released-seed-2");
     let mut args = vec!["train", "--quiet", "--stop-after", "0", "--seed", "2"];
     let mut sets: Vec<String> = SET.iter().map(|s| s.to_string()).collect();
     sets.push("net.recurrent=\"released\"".into());
@@ -73,10 +70,19 @@ fn a_small_study_runs_skips_finished_runs_and_resumes_interrupted_ones() {
     for s in &sets {
         args.extend(["--set", s.as_str()]);
     }
-    let idir = interrupted.display().to_string();
-    args.extend(["--run-dir", idir.as_str()]);
+    let r = run.display().to_string();
+    args.extend(["--run-dir", r.as_str()]);
     let (ok, text) = deepga(&args);
     assert!(ok, "{text}");
+    run
+}
+
+#[test]
+fn a_small_study_runs_skips_finished_runs_and_resumes_interrupted_ones() {
+    let dir = tempdir("small");
+    let plan = write_plan(&dir);
+    let results = dir.join("results");
+    let interrupted = interrupted_run(&results);
     assert!(!interrupted.join("eval.json").exists());
 
     let p = plan.display().to_string();
@@ -668,18 +674,7 @@ fn a_dry_run_counts_the_generation_in_flight_from_its_journal() {
     use deepga::ga::journal::{BatchTag, Journal};
     let dir = tempdir("dry-run-journal");
     let plan = write_plan(&dir);
-    let run = dir.join("results/breakout/released/breakout-released-seed-2");
-    let mut args = vec!["train", "--quiet", "--stop-after", "0", "--seed", "2"];
-    let mut sets: Vec<String> = SET.iter().map(|s| s.to_string()).collect();
-    sets.push("net.recurrent=\"released\"".into());
-    sets.push("env.game=\"breakout\"".into());
-    for s in &sets {
-        args.extend(["--set", s.as_str()]);
-    }
-    let r = run.display().to_string();
-    args.extend(["--run-dir", r.as_str()]);
-    let (ok, text) = deepga(&args);
-    assert!(ok, "{text}");
+    let run = interrupted_run(&dir.join("results"));
     let journal = Journal::open(&run).unwrap();
     let tag = BatchTag {
         key: "0000000000000000".into(),
