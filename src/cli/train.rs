@@ -342,14 +342,19 @@ fn runs_left(plan: &deepga::study::Plan, plan_path: &Path) -> Result<(usize, usi
     Ok((left.len(), population))
 }
 
-/// Ctrl-C stops after the current generation's checkpoint; a second one exits at once.
+/// Ctrl-C stops after the current generation's checkpoint; a second one exits at once
+/// (the journal keeps the generation's finished jobs, but for the last second's).
 fn install_ctrlc() {
     let installed = ctrlc::set_handler(|| {
         if deepga::ga::STOP.swap(true, std::sync::atomic::Ordering::SeqCst) {
-            eprintln!("second Ctrl-C: exiting now (the last checkpoint is intact)");
+            eprintln!(
+                "second Ctrl-C: exiting now (the last checkpoint is intact; the jobs this generation finished are in its journal.jsonl, all but the last second's: `deepga resume` does not play them again)"
+            );
             std::process::exit(130);
         }
-        eprintln!("Ctrl-C: stopping after this generation's checkpoint (press again to exit now)");
+        eprintln!(
+            "Ctrl-C: stopping after this generation's checkpoint (press again to exit now; the generation's finished jobs are kept in its journal)"
+        );
     });
     if let Err(e) = installed {
         eprintln!(
