@@ -310,6 +310,35 @@ fn killed_mid_generation_resumes_from_the_journal_and_equals_uninterrupted() {
         "generation 1: the {k2} jobs journaled before the kill were not played again"
     );
     assert_eq!(journal_lines(&cut), 0);
+    // Generation 0's wall time adds the killed session's share (its jobs' span) to the
+    // resumed session's (at least the span of the jobs it played).
+    let span = |before: bool| {
+        let text = std::fs::read_to_string(cut.join("jobs.csv")).unwrap();
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for l in text.lines().skip(1).filter(|l| l.starts_with("0,")) {
+            let c: Vec<f64> = l.split(',').skip(6).map(|x| x.parse().unwrap()).collect();
+            if (c[1] < t1) == before {
+                (lo, hi) = (lo.min(c[0]), hi.max(c[1]));
+            }
+        }
+        hi - lo
+    };
+    let log = std::fs::read_to_string(cut.join(LOG_CSV)).unwrap();
+    let wall: f64 = log
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .nth(8)
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(
+        wall >= span(true) + span(false) - 0.01,
+        "generation 0: {wall} s, jobs {} s before the kill and {} s after",
+        span(true),
+        span(false)
+    );
     assert_eq!(log_body(&full), log_body(&cut));
     assert_eq!(
         jobs_rows(&full),

@@ -713,6 +713,9 @@ pub fn run_loop(
     let mut tb: Option<EventWriter> = None;
     while !ga.finished() && !opts.stopping() && opts.stop_after.is_none_or(|n| ran < n) {
         let start = std::time::Instant::now();
+        // The part of this generation an earlier session played (its journaled jobs):
+        // from the first one's start to the last one's end, added to this session's wall.
+        let (mut earlier_start, mut earlier_end) = (f64::INFINITY, f64::NEG_INFINITY);
         let frames_before = ga.state().frames;
         let mut phases: Vec<(&str, f64)> = Vec::new();
         let mut returns: Vec<f64> = Vec::new();
@@ -791,6 +794,10 @@ pub fn run_loop(
                 (0..batch.jobs.len())
                     .map(|i| match played.remove(&i) {
                         Some((eps, parts)) => {
+                            for r in &parts {
+                                earlier_start = earlier_start.min(r.time.start);
+                                earlier_end = earlier_end.max(r.time.end);
+                            }
                             rows.extend(parts.into_iter().map(|r| {
                                 let frames = r.episodes.iter().map(|e| e.frames).sum();
                                 (r.time, r.episodes.len(), frames)
@@ -844,7 +851,7 @@ pub fn run_loop(
                 }
             }
         };
-        let wall = start.elapsed().as_secs_f64();
+        let wall = start.elapsed().as_secs_f64() + (earlier_end - earlier_start).max(0.0);
         let log = GenerationLog {
             wall_seconds: wall,
             frames_per_second: (log.frames - frames_before) as f64 / wall.max(1e-9),
